@@ -1,0 +1,50 @@
+//! The `modalflex` command line: a thin layer over the library (see `modalflex --help`).
+
+mod biodyn_cmd;
+mod mesh_cmd;
+mod modes_cmd;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Modally reduced flexible bodies for multibody hand-arm vibration models.
+/// All inputs and outputs are SI (m, kg, s, N, Pa); frequencies are in Hz.
+#[derive(Parser)]
+#[command(name = "modalflex", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Generate a tetrahedral mesh (tube or box) and write it as Gmsh MSH 4.1.
+    #[command(subcommand)]
+    Mesh(mesh_cmd::MeshCommand),
+    /// Assemble K and M of a mesh and compute all modes below a cutoff (or the N lowest).
+    Modes(modes_cmd::ModesArgs),
+    /// Natural frequencies and apparent mass of a lumped 1-, 2- or 3-phalanx finger model.
+    Phalanx(biodyn_cmd::PhalanxArgs),
+    /// Fit a lumped phalanx model to a measured apparent mass (bounded Nelder–Mead).
+    Fit(biodyn_cmd::FitArgs),
+    /// H1 estimate of the apparent mass from force and acceleration time signals.
+    H1(biodyn_cmd::H1Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Mesh(c) => mesh_cmd::run(c),
+        Command::Modes(a) => modes_cmd::run(a),
+        Command::Phalanx(a) => biodyn_cmd::run_phalanx(a),
+        Command::Fit(a) => biodyn_cmd::run_fit(a),
+        Command::H1(a) => biodyn_cmd::run_h1(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}

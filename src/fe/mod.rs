@@ -1,0 +1,49 @@
+//! Finite elements: isotropic linear elasticity on Tet4/Tet10, quadrature, parallel assembly.
+//!
+//! Stiffness K (N/m) and consistent mass M (kg) are assembled into faer `SparseColMat`s that
+//! share one sparsity pattern and store both triangles (SpMV needs the full matrix; the
+//! Cholesky reads the lower one). Degrees of freedom are ordered node by node, x, y, z,
+//! with the DOFs of fixed nodes removed (see [`assembly::DofMap`]).
+
+pub mod assembly;
+pub mod element;
+pub mod material;
+pub mod quadrature;
+
+pub use material::Material;
+
+/// Errors of the finite-element stage.
+#[derive(Debug, thiserror::Error)]
+pub enum FeError {
+    /// A material parameter is out of its physical range.
+    #[error("invalid material parameter `{name}` = {value}: {reason}")]
+    InvalidMaterial {
+        /// Parameter name as the user spells it (`youngs`, `poisson`, `density`).
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// Why it is rejected.
+        reason: &'static str,
+    },
+    /// An element has a non-positive Jacobian at a quadrature point.
+    #[error(
+        "element {element}: non-positive Jacobian determinant {det_j:e} at quadrature point {point}"
+    )]
+    BadJacobian {
+        /// Zero-based element index.
+        element: usize,
+        /// Zero-based quadrature point index.
+        point: usize,
+        /// The determinant found.
+        det_j: f64,
+    },
+    /// A mesh-level error (e.g. an unknown node set given to `--fix`).
+    #[error(transparent)]
+    Mesh(#[from] crate::mesh::MeshError),
+    /// An error while writing matrices.
+    #[error(transparent)]
+    Write(#[from] crate::io::WriteError),
+    /// Sparse structure construction failed (should not happen for valid meshes).
+    #[error("sparse matrix construction failed: {0}")]
+    Sparse(String),
+}
