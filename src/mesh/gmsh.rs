@@ -1,1 +1,1 @@
-//! todo
+//! Gmsh MSH reader and writer (todo).

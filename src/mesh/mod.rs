@@ -124,6 +124,30 @@ pub enum MeshError {
     /// An error while writing a file.
     #[error(transparent)]
     Write(#[from] crate::io::WriteError),
+    /// A Tet10 midside node lies too far from the midpoint of its edge.
+    #[error("element {element}, local node {local_node}: {detail}")]
+    MidsideNode {
+        /// Zero-based element index.
+        element: usize,
+        /// Local node index (4..10, Gmsh order) of the misplaced midside node.
+        local_node: usize,
+        /// What was measured (distance, edge length).
+        detail: String,
+    },
+}
+
+/// The four faces of a positively oriented tetrahedron as local vertex triples, each ordered
+/// so that its right-hand normal points out of the element. Face `f` is opposite vertex
+/// `[3, 2, 1, 0][f]`.
+pub const TET_FACES: [[usize; 3]; 4] = [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]];
+
+/// Local index (4..10, Gmsh order) of the Tet10 midside node on the edge between local
+/// vertices `a` and `b` (either order), or `None` if `a`, `b` is not an edge.
+pub fn tet10_midside_local(a: usize, b: usize) -> Option<usize> {
+    TET10_EDGES
+        .iter()
+        .position(|&[i, j]| (i == a && j == b) || (i == b && j == a))
+        .map(|k| 4 + k)
 }
 
 /// A tetrahedral mesh: node coordinates (m), Tet4 or Tet10 connectivity and named sets.
@@ -239,6 +263,47 @@ impl TetMesh {
     pub fn insert_face_set(&mut self, name: &str, faces: Vec<usize>) {
         self.insert_node_set(name, faces.clone());
         self.face_sets.insert(name.to_string(), faces);
+    }
+
+    /// Node list of face `f` (see [`TET_FACES`]) of element `e`: Tri3, or Tri6 in Gmsh order
+    /// (vertices, then the midside nodes of edges 01, 12, 20) for a Tet10 mesh. The face is
+    /// oriented with its normal pointing out of the element.
+    pub fn face_nodes(&self, e: usize, f: usize) -> Vec<usize> {
+        let conn = self.element(e);
+        let v = TET_FACES[f];
+        let mut out: Vec<usize> = v.iter().map(|&i| conn[i]).collect();
+        if self.order == ElementOrder::Tet10 {
+            for [a, b] in TRI6_EDGES {
+                // Every pair of face vertices is a tet edge, so the lookup cannot fail.
+                let m = tet10_midside_local(v[a], v[b]).unwrap_or(4);
+                out.push(conn[m]);
+            }
+        }
+        out
+    }
+
+    /// The boundary faces of the mesh, as `(element, local face)` pairs (see [`TET_FACES`]):
+    /// the faces that belong to exactly one element, in element order. Use
+    /// [`TetMesh::face_nodes`] for their outward-oriented node lists.
+    pub fn boundary_faces(&self) -> Vec<(usize, usize)> {
+        let mut seen: std::collections::HashMap<[usize; 3], (usize, usize, usize)> =
+            std::collections::HashMap::with_capacity(2 * self.n_elements());
+        for (e, conn) in self.element_iter().enumerate() {
+            for (f, v) in TET_FACES.iter().enumerate() {
+                let mut key = [conn[v[0]], conn[v[1]], conn[v[2]]];
+                key.sort_unstable();
+                seen.entry(key)
+                    .and_modify(|c| c.0 += 1)
+                    .or_insert((1, e, f));
+            }
+        }
+        let mut out: Vec<(usize, usize)> = seen
+            .into_values()
+            .filter(|c| c.0 == 1)
+            .map(|c| (c.1, c.2))
+            .collect();
+        out.sort_unstable();
+        out
     }
 
     /// Coordinates of the nodes of element `e`, in element order.

@@ -1,1 +1,1 @@
-//! todo
+//! VTU writer (todo).
