@@ -107,7 +107,8 @@ pub enum MeshError {
     Parse {
         /// File name as given.
         file: String,
-        /// One-based line number of the offending line (0 if at end of file).
+        /// One-based line number of the offending line (for a truncated file: its last line;
+        /// 0 only if the file is empty).
         line: usize,
         /// What is wrong.
         message: String,

@@ -81,27 +81,35 @@ pub fn check_orientation(mesh: &TetMesh) -> Result<(), MeshError> {
             reason: format!("non-finite coordinates {p:?}"),
         });
     }
+    for e in 0..mesh.n_elements() {
+        check_element_orientation(mesh, e)?;
+    }
+    Ok(())
+}
+
+/// [`check_orientation`] for the single element `e` (coordinates are not checked for
+/// finiteness here). Panics if `e` is out of range.
+pub fn check_element_orientation(mesh: &TetMesh, e: usize) -> Result<(), MeshError> {
     let n = mesh.n_nodes();
-    for (e, conn) in mesh.element_iter().enumerate() {
-        if let Some(&bad) = conn.iter().find(|&&k| k >= n) {
-            return Err(MeshError::NodeOutOfRange {
-                element: e,
-                node: bad,
-                n_nodes: n,
-            });
-        }
-        let p: [[f64; 3]; 4] = std::array::from_fn(|i| mesh.nodes[conn[i]]);
-        let vol = super::tet_volume(p[0], p[1], p[2], p[3]);
-        let lmax = longest_edge(&p);
-        if !(vol > 1e-12 * lmax.powi(3)) {
-            return Err(MeshError::InvertedElement {
-                element: e,
-                detail: format!(
-                    "vertex volume {vol:e} m³ (longest edge {lmax:e} m), vertices {:?}",
-                    &conn[..4]
-                ),
-            });
-        }
+    let conn = mesh.element(e);
+    if let Some(&bad) = conn.iter().find(|&&k| k >= n) {
+        return Err(MeshError::NodeOutOfRange {
+            element: e,
+            node: bad,
+            n_nodes: n,
+        });
+    }
+    let p: [[f64; 3]; 4] = std::array::from_fn(|i| mesh.nodes[conn[i]]);
+    let vol = super::tet_volume(p[0], p[1], p[2], p[3]);
+    let lmax = longest_edge(&p);
+    if !(vol > 1e-12 * lmax.powi(3)) {
+        return Err(MeshError::InvertedElement {
+            element: e,
+            detail: format!(
+                "vertex volume {vol:e} m³ (longest edge {lmax:e} m), vertices {:?}",
+                &conn[..4]
+            ),
+        });
     }
     Ok(())
 }
