@@ -37,6 +37,9 @@ pub struct ReadReport {
     /// Triangles of physical surfaces dropped because a node of theirs belongs to no
     /// tetrahedron that was read.
     pub dropped_faces: usize,
+    /// Boundary triangles whose node order was reversed so that their normal points out of
+    /// the body (Gmsh orients triangles by the surface's parametrisation, not outwards).
+    pub flipped_faces: usize,
 }
 
 impl fmt::Display for ReadReport {
@@ -59,6 +62,9 @@ impl fmt::Display for ReadReport {
                 "; {} tetrahedra outside physical volumes dropped",
                 self.tets_outside_physical_volumes
             )?;
+        }
+        if self.flipped_faces > 0 {
+            write!(f, "; {} faces turned outward", self.flipped_faces)?;
         }
         if self.dropped_faces > 0 {
             write!(
@@ -902,6 +908,7 @@ impl<'a> Parser<'a> {
             v.sort_unstable();
             v.dedup();
         }
+        report.flipped_faces = orient_outward(&mesh, &mut face_sets);
         mesh.face_sets = face_sets;
         mesh.element_sets = element_sets;
         Ok((mesh, report))
@@ -943,6 +950,40 @@ impl<'a> Parser<'a> {
         }
         Ok(out)
     }
+}
+
+/// Reverses the faces (of any set) that lie on the boundary but point into the body, and
+/// returns how many it reversed. Interior faces (between two elements) are left as they are.
+fn orient_outward(mesh: &TetMesh, face_sets: &mut BTreeMap<String, Vec<usize>>) -> usize {
+    let mut outward: HashMap<[usize; 3], [usize; 3]> = HashMap::new();
+    for (e, f) in mesh.boundary_faces() {
+        let conn = mesh.element(e);
+        let v = super::TET_FACES[f].map(|i| conn[i]);
+        let mut key = v;
+        key.sort_unstable();
+        outward.insert(key, v);
+    }
+    let npf = mesh.order.nodes_per_face();
+    let mut flipped = 0;
+    for faces in face_sets.values_mut() {
+        for f in faces.chunks_exact_mut(npf) {
+            let mut key = [f[0], f[1], f[2]];
+            key.sort_unstable();
+            let Some(o) = outward.get(&key) else {
+                continue;
+            };
+            let same = (0..3).any(|k| (0..3).all(|i| f[(i + k) % 3] == o[i]));
+            if !same {
+                // (0, 2, 1) with the midside nodes of edges 02, 21, 10.
+                f.swap(1, 2);
+                if npf == 6 {
+                    f.swap(3, 5);
+                }
+                flipped += 1;
+            }
+        }
+    }
+    flipped
 }
 
 fn truncate(s: &str) -> String {
