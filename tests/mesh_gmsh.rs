@@ -168,6 +168,8 @@ fn real_gmsh_tet10_files_read_identically_and_are_valid() {
     assert_eq!(r22.version, "2.2");
     assert_same(&m41, &m22, "gmsh 4.1 vs 2.2");
     assert_eq!(r41.flipped_faces, r22.flipped_faces);
+    // Gmsh orients the bore triangles by the cylinder's parametrisation, i.e. into the body.
+    assert!(r41.flipped_faces > 0);
     let m = m41;
     assert_eq!(m.order, ElementOrder::Tet10);
     assert!(m.n_elements() > 100);
@@ -291,7 +293,8 @@ fn wrong_element_count_names_the_line() {
     assert_eq!(line, 17);
     assert!(msg.contains("header says 2 elements"), "{msg}");
     let (line, msg) = parse_error(&replace_line(TET4_41, 18, "3 1 4 2"));
-    assert!(line == 18 || line == 20, "{line}: {msg}");
+    assert_eq!(line, 18);
+    assert!(msg.contains("more elements than the 1"), "{msg}");
     // MSH 2.2: the count says 2, only one element follows.
     let v22 = "$MeshFormat\n2.2 0 8\n$EndMeshFormat\n$Nodes\n4\n1 0 0 0\n2 1 0 0\n3 0 1 0\n\
                4 0 0 1\n$EndNodes\n$Elements\n2\n1 4 0 1 2 3 4\n$EndElements\n";
