@@ -57,7 +57,12 @@ fn min_tet10_jacobian_ratio(m: &TetMesh) -> f64 {
         for &[r, s, t] in &pts {
             // Barycentric coordinates L0..L3 and dL/d(r,s,t).
             let l = [1.0 - r - s - t, r, s, t];
-            let dl = [[-1.0, -1.0, -1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+            let dl = [
+                [-1.0, -1.0, -1.0],
+                [1.0, 0.0, 0.0],
+                [0.0, 1.0, 0.0],
+                [0.0, 0.0, 1.0],
+            ];
             let mut dn = [[0.0; 3]; 10];
             for i in 0..4 {
                 for k in 0..3 {
@@ -71,9 +76,9 @@ fn min_tet10_jacobian_ratio(m: &TetMesh) -> f64 {
             }
             let mut j = [[0.0; 3]; 3];
             for (i, &node) in conn.iter().enumerate() {
-                for x in 0..3 {
+                for (row, x) in j.iter_mut().zip(m.nodes[node]) {
                     for k in 0..3 {
-                        j[x][k] += m.nodes[node][x] * dn[i][k];
+                        row[k] += x * dn[i][k];
                     }
                 }
             }
@@ -93,25 +98,50 @@ fn centroid(m: &TetMesh, f: &[usize]) -> [f64; 3] {
 #[test]
 fn tube_sets_hold_exactly_the_surface_nodes() {
     for m in both_orders() {
-        let set = |n: &str| m.node_set(n).unwrap().iter().copied().collect::<HashSet<_>>();
+        let set = |n: &str| {
+            m.node_set(n)
+                .unwrap()
+                .iter()
+                .copied()
+                .collect::<HashSet<_>>()
+        };
         let (bore, outer, ends) = (set("bore"), set("outer"), set("ends"));
         for (i, &p) in m.nodes.iter().enumerate() {
             let r = radius(p);
-            assert_eq!(bore.contains(&i), (r - ID / 2.0).abs() < 1e-12, "node {i} r={r}");
-            assert_eq!(outer.contains(&i), (r - OD / 2.0).abs() < 1e-12, "node {i} r={r}");
-            assert_eq!(ends.contains(&i), p[2] == 0.0 || p[2] == L, "node {i} z={}", p[2]);
+            assert_eq!(
+                bore.contains(&i),
+                (r - ID / 2.0).abs() < 1e-12,
+                "node {i} r={r}"
+            );
+            assert_eq!(
+                outer.contains(&i),
+                (r - OD / 2.0).abs() < 1e-12,
+                "node {i} r={r}"
+            );
+            assert_eq!(
+                ends.contains(&i),
+                p[2] == 0.0 || p[2] == L,
+                "node {i} z={}",
+                p[2]
+            );
             assert!(r > ID / 2.0 - 1e-12 && r < OD / 2.0 + 1e-12);
         }
         assert!(!bore.is_empty() && !outer.is_empty() && !ends.is_empty());
         assert_eq!(m.node_sets["volume"], (0..m.n_nodes()).collect::<Vec<_>>());
-        assert_eq!(m.element_sets["volume"], (0..m.n_elements()).collect::<Vec<_>>());
+        assert_eq!(
+            m.element_sets["volume"],
+            (0..m.n_elements()).collect::<Vec<_>>()
+        );
         // The face sets tile the whole boundary, each face once.
         let npf = m.order.nodes_per_face();
         let n_faces: usize = m.face_sets.values().map(|f| f.len() / npf).sum();
         assert_eq!(n_faces, m.boundary_faces().len());
         let d = tube_divisions(&spec(m.order, 0.003)).unwrap();
         assert_eq!(m.face_sets["bore"].len() / npf, 2 * d.n_theta * d.n_axial);
-        assert_eq!(m.face_sets["ends"].len() / npf, 2 * 2 * d.n_theta * d.n_radial);
+        assert_eq!(
+            m.face_sets["ends"].len() / npf,
+            2 * 2 * d.n_theta * d.n_radial
+        );
     }
 }
 
@@ -125,7 +155,9 @@ fn tube_elements_are_positive_and_midside_nodes_sit_on_edges_and_cylinders() {
         check_midside_nodes(&m, 0.25).unwrap();
     }
     let m = tube(&spec(ElementOrder::Tet10, 0.003)).unwrap();
-    let n = tube_divisions(&spec(ElementOrder::Tet10, 0.003)).unwrap().n_theta as f64;
+    let n = tube_divisions(&spec(ElementOrder::Tet10, 0.003))
+        .unwrap()
+        .n_theta as f64;
     let mut n_arcs = 0;
     for conn in m.element_iter() {
         for (k, [a, b]) in TET10_EDGES.iter().enumerate() {
@@ -171,13 +203,17 @@ fn tube_vertex_volume_is_that_of_the_inscribed_polygonal_tube() {
         let v: f64 = (0..m.n_elements()).map(|e| m.vertex_volume(e)).sum();
         // Straight faces between vertices on the circles: the region is exactly the outer
         // polygonal prism minus the inner one, each polygon inscribed (area n/2 r² sin(2π/n)).
-        let polygon = 0.5 * n * (2.0 * PI / n).sin() * ((OD / 2.0).powi(2) - (ID / 2.0).powi(2)) * L;
+        let polygon =
+            0.5 * n * (2.0 * PI / n).sin() * ((OD / 2.0).powi(2) - (ID / 2.0).powi(2)) * L;
         let exact = PI / 4.0 * (OD * OD - ID * ID) * L;
         assert!((v - polygon).abs() < 1e-12 * polygon, "{v} vs {polygon}");
         assert!(v < exact && v > 0.99 * exact);
         let q = quality(&m).unwrap();
         assert!((q.volume - v).abs() < 1e-12 * v);
-        assert!(q.worst_aspect_ratio >= 1.0 && q.worst_aspect_ratio < 4.0, "{q}");
+        assert!(
+            q.worst_aspect_ratio >= 1.0 && q.worst_aspect_ratio < 4.0,
+            "{q}"
+        );
     }
 }
 
@@ -192,8 +228,12 @@ fn tube_has_exact_rotational_symmetry() {
                 (p[2] * 1e9).round() as i64,
             ]
         };
-        let lookup: HashMap<[i64; 3], usize> =
-            m.nodes.iter().enumerate().map(|(i, &p)| (key(p), i)).collect();
+        let lookup: HashMap<[i64; 3], usize> = m
+            .nodes
+            .iter()
+            .enumerate()
+            .map(|(i, &p)| (key(p), i))
+            .collect();
         assert_eq!(lookup.len(), m.n_nodes(), "distinct nodes");
         let (s, c) = (2.0 * PI / n as f64).sin_cos();
         let image: Vec<usize> = m
@@ -202,7 +242,9 @@ fn tube_has_exact_rotational_symmetry() {
             .map(|p| {
                 let q = [c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]];
                 let j = *lookup.get(&key(q)).expect("rotated node is a node");
-                let d = (0..3).map(|a| (m.nodes[j][a] - q[a]).abs()).fold(0.0, f64::max);
+                let d = (0..3)
+                    .map(|a| (m.nodes[j][a] - q[a]).abs())
+                    .fold(0.0, f64::max);
                 assert!(d < 1e-15, "rotated node off by {d}");
                 j
             })
@@ -278,7 +320,11 @@ fn box_faces_volume_and_midside_nodes_are_exact() {
                 assert!((area - want).abs() < 1e-13 * want, "{name} area {area}");
                 for (i, p) in m.nodes.iter().enumerate() {
                     let on = p[axis] == plane;
-                    assert_eq!(on, m.node_sets[*name].binary_search(&i).is_ok(), "{name} {i}");
+                    assert_eq!(
+                        on,
+                        m.node_sets[*name].binary_search(&i).is_ok(),
+                        "{name} {i}"
+                    );
                 }
             }
         }
@@ -289,12 +335,48 @@ fn box_faces_volume_and_midside_nodes_are_exact() {
 #[test]
 fn invalid_tube_parameters_name_the_parameter() {
     let cases = [
-        (TubeSpec { inner_diameter: 0.0, ..spec(ElementOrder::Tet4, 0.002) }, "inner_diameter"),
-        (TubeSpec { outer_diameter: f64::INFINITY, ..spec(ElementOrder::Tet4, 0.002) }, "outer_diameter"),
-        (TubeSpec { inner_diameter: OD, ..spec(ElementOrder::Tet4, 0.002) }, "inner_diameter"),
-        (TubeSpec { length: -1.0, ..spec(ElementOrder::Tet4, 0.002) }, "length"),
-        (TubeSpec { size: 0.0, ..spec(ElementOrder::Tet4, 0.002) }, "size"),
-        (TubeSpec { size: 1e-6, ..spec(ElementOrder::Tet4, 0.002) }, "size"),
+        (
+            TubeSpec {
+                inner_diameter: 0.0,
+                ..spec(ElementOrder::Tet4, 0.002)
+            },
+            "inner_diameter",
+        ),
+        (
+            TubeSpec {
+                outer_diameter: f64::INFINITY,
+                ..spec(ElementOrder::Tet4, 0.002)
+            },
+            "outer_diameter",
+        ),
+        (
+            TubeSpec {
+                inner_diameter: OD,
+                ..spec(ElementOrder::Tet4, 0.002)
+            },
+            "inner_diameter",
+        ),
+        (
+            TubeSpec {
+                length: -1.0,
+                ..spec(ElementOrder::Tet4, 0.002)
+            },
+            "length",
+        ),
+        (
+            TubeSpec {
+                size: 0.0,
+                ..spec(ElementOrder::Tet4, 0.002)
+            },
+            "size",
+        ),
+        (
+            TubeSpec {
+                size: 1e-6,
+                ..spec(ElementOrder::Tet4, 0.002)
+            },
+            "size",
+        ),
     ];
     for (s, name) in cases {
         let e = tube(&s).unwrap_err().to_string();

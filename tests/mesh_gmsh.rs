@@ -7,7 +7,9 @@ use modalflex::mesh::{ElementOrder, MeshError, TetMesh};
 use std::path::{Path, PathBuf};
 
 fn shipped(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("meshes").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("meshes")
+        .join(name)
 }
 
 fn small_tube(order: ElementOrder) -> TetMesh {
@@ -40,14 +42,30 @@ fn assert_same(a: &TetMesh, b: &TetMesh, what: &str) {
         panic!("{what}: node {i}: {:?} vs {:?}", a.nodes[i], b.nodes[i]);
     }
     assert!(a.elements == b.elements, "{what}: connectivity differs");
-    let keys = |m: &std::collections::BTreeMap<String, Vec<usize>>| {
-        m.keys().cloned().collect::<Vec<_>>()
-    };
-    assert_eq!(keys(&a.node_sets), keys(&b.node_sets), "{what}: node set names");
-    assert_eq!(keys(&a.face_sets), keys(&b.face_sets), "{what}: face set names");
-    assert_eq!(keys(&a.element_sets), keys(&b.element_sets), "{what}: element set names");
+    let keys =
+        |m: &std::collections::BTreeMap<String, Vec<usize>>| m.keys().cloned().collect::<Vec<_>>();
+    assert_eq!(
+        keys(&a.node_sets),
+        keys(&b.node_sets),
+        "{what}: node set names"
+    );
+    assert_eq!(
+        keys(&a.face_sets),
+        keys(&b.face_sets),
+        "{what}: face set names"
+    );
+    assert_eq!(
+        keys(&a.element_sets),
+        keys(&b.element_sets),
+        "{what}: element set names"
+    );
     for (k, v) in &a.node_sets {
-        assert!(*v == b.node_sets[k], "{what}: node set {k}: {} vs {} nodes", v.len(), b.node_sets[k].len());
+        assert!(
+            *v == b.node_sets[k],
+            "{what}: node set {k}: {} vs {} nodes",
+            v.len(),
+            b.node_sets[k].len()
+        );
     }
     for (k, v) in &a.face_sets {
         assert!(*v == b.face_sets[k], "{what}: face set {k} differs");
@@ -137,7 +155,10 @@ fn shipped_generated_meshes_are_what_the_generator_makes() {
     ];
     for (file, od, id, l, size) in cases {
         let p = shipped(file);
-        assert!(std::fs::metadata(&p).unwrap().len() < 2_000_000, "{file} too big");
+        assert!(
+            std::fs::metadata(&p).unwrap().len() < 2_000_000,
+            "{file} too big"
+        );
         let m = read_msh(&p).unwrap();
         let g = tube(&TubeSpec {
             outer_diameter: od,
@@ -158,12 +179,16 @@ fn radius(p: [f64; 3]) -> f64 {
 
 #[test]
 fn real_gmsh_tet10_files_read_identically_and_are_valid() {
-    let (m41, r41) =
-        parse_msh(&std::fs::read_to_string(shipped("gmsh-tube-o2-v41.msh")).unwrap(), "v41")
-            .unwrap();
-    let (m22, r22) =
-        parse_msh(&std::fs::read_to_string(shipped("gmsh-tube-o2-v22.msh")).unwrap(), "v22")
-            .unwrap();
+    let (m41, r41) = parse_msh(
+        &std::fs::read_to_string(shipped("gmsh-tube-o2-v41.msh")).unwrap(),
+        "v41",
+    )
+    .unwrap();
+    let (m22, r22) = parse_msh(
+        &std::fs::read_to_string(shipped("gmsh-tube-o2-v22.msh")).unwrap(),
+        "v22",
+    )
+    .unwrap();
     assert_eq!(r41.version, "4.1");
     assert_eq!(r22.version, "2.2");
     assert_same(&m41, &m22, "gmsh 4.1 vs 2.2");
@@ -188,7 +213,10 @@ fn real_gmsh_tet10_files_read_identically_and_are_valid() {
     }
     for &n in &m.node_sets["ends"] {
         let z = m.nodes[n][2];
-        assert!(z.abs() < 1e-12 || (z - 0.025).abs() < 1e-12, "ends node {n}: z = {z}");
+        assert!(
+            z.abs() < 1e-12 || (z - 0.025).abs() < 1e-12,
+            "ends node {n}: z = {z}"
+        );
     }
     // Every face of a set is a boundary face, with its normal pointing out of the body.
     let boundary: std::collections::HashSet<Vec<usize>> = m
@@ -206,7 +234,10 @@ fn real_gmsh_tet10_files_read_identically_and_are_valid() {
                 v.extend((0..3).map(|i| f[3 + (i + k) % 3]));
                 v
             };
-            assert!((0..3).any(|k| boundary.contains(&rot(k))), "face {f:?} not outward");
+            assert!(
+                (0..3).any(|k| boundary.contains(&rot(k))),
+                "face {f:?} not outward"
+            );
         }
     }
     let v: f64 = (0..m.n_elements()).map(|e| m.vertex_volume(e)).sum();
@@ -265,7 +296,10 @@ fn replace_line(text: &str, line: usize, new: &str) -> String {
 #[test]
 fn the_minimal_file_reads() {
     let (m, r) = parse_msh(TET4_41, "ok.msh").unwrap();
-    assert_eq!((m.n_nodes(), m.n_elements(), m.order), (4, 1, ElementOrder::Tet4));
+    assert_eq!(
+        (m.n_nodes(), m.n_elements(), m.order),
+        (4, 1, ElementOrder::Tet4)
+    );
     assert!(m.node_sets.is_empty() && r.skipped.is_empty());
 }
 
@@ -318,7 +352,10 @@ fn inverted_element_is_named() {
     match parse_msh(&replace_line(TET4_41, 19, "7 1 3 2 4"), "bad.msh") {
         Err(MeshError::InvertedElement { element, detail }) => {
             assert_eq!(element, 0);
-            assert!(detail.contains("Gmsh element 7") && detail.contains("bad.msh:19"), "{detail}");
+            assert!(
+                detail.contains("Gmsh element 7") && detail.contains("bad.msh:19"),
+                "{detail}"
+            );
         }
         other => panic!("expected InvertedElement, got {other:?}"),
     }
@@ -360,7 +397,12 @@ fn unsupported_version_is_refused() {
 #[test]
 fn mixed_tet4_and_tet10_is_refused() {
     let mut text = String::from("$MeshFormat\n2.2 0 8\n$EndMeshFormat\n$Nodes\n10\n");
-    let v = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let v = [
+        [0.0, 0.0, 0.0],
+        [1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [0.0, 0.0, 1.0],
+    ];
     let mut nodes = v.to_vec();
     for [a, b] in modalflex::mesh::TET10_EDGES {
         nodes.push(std::array::from_fn(|i| 0.5 * (v[a][i] + v[b][i])));
@@ -373,7 +415,9 @@ fn mixed_tet4_and_tet10_is_refused() {
     assert_eq!(line, 20);
     assert!(msg.contains("mixed element orders"), "{msg}");
     // Without the Tet4 the same file is a valid Tet10 mesh.
-    let ok = text.replace("$Elements\n2\n", "$Elements\n1\n").replace("2 4 0 1 2 3 4\n", "");
+    let ok = text
+        .replace("$Elements\n2\n", "$Elements\n1\n")
+        .replace("2 4 0 1 2 3 4\n", "");
     let (m, _) = parse_msh(&ok, "ok.msh").unwrap();
     assert_eq!(m.order, ElementOrder::Tet10);
     check_midside_nodes(&m, 1e-12).unwrap();
@@ -433,7 +477,14 @@ fn parser_never_panics_on_damaged_files() {
             let mut del = lines.clone();
             del.remove(i);
             let _ = parse_msh(&del.join("\n"), "f");
-            for junk in ["", "-1", "x", "18446744073709551616", "0 0 0 0 0 0 0 0 0 0 0 0", "$End"] {
+            for junk in [
+                "",
+                "-1",
+                "x",
+                "18446744073709551616",
+                "0 0 0 0 0 0 0 0 0 0 0 0",
+                "$End",
+            ] {
                 let mut d = lines.clone();
                 d[i] = junk;
                 let _ = parse_msh(&d.join("\n"), "f");

@@ -37,7 +37,11 @@ fn attr(text: &str, name: &str) -> usize {
 fn tet10_vtu_has_right_counts_types_and_node_order() {
     let m = mesh(ElementOrder::Tet10);
     let n = m.n_nodes();
-    let disp: Vec<f64> = m.nodes.iter().flat_map(|p| [p[1], -p[0], 0.5 * p[2]]).collect();
+    let disp: Vec<f64> = m
+        .nodes
+        .iter()
+        .flat_map(|p| [p[1], -p[0], 0.5 * p[2]])
+        .collect();
     let temp: Vec<f64> = (0..n).map(|i| i as f64).collect();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("m.vtu");
@@ -49,7 +53,10 @@ fn tet10_vtu_has_right_counts_types_and_node_order() {
     let text = std::fs::read_to_string(&path).unwrap();
     assert!(text.starts_with("<?xml"));
     assert!(text.trim_end().ends_with("</VTKFile>"));
-    assert_eq!(text.matches("<DataArray").count(), text.matches("</DataArray>").count());
+    assert_eq!(
+        text.matches("<DataArray").count(),
+        text.matches("</DataArray>").count()
+    );
     assert_eq!(text.matches("<DataArray").count(), 6);
     assert!(text.contains("Name=\"mode 1 &lt;x&amp;y&gt;\""));
     assert_eq!(attr(&text, "NumberOfPoints"), n);
@@ -69,7 +76,10 @@ fn tet10_vtu_has_right_counts_types_and_node_order() {
     assert_eq!(offsets.last().copied(), Some(conn.len() as f64));
     assert!(types.iter().all(|&t| t == 24.0));
     for (e, gmsh) in m.element_iter().enumerate() {
-        let vtk: Vec<usize> = conn[10 * e..10 * e + 10].iter().map(|&c| c as usize).collect();
+        let vtk: Vec<usize> = conn[10 * e..10 * e + 10]
+            .iter()
+            .map(|&c| c as usize)
+            .collect();
         // VTK: vertices, then edges 01, 12, 20, 03, 13, 23.
         let edges = [[0, 1], [1, 2], [2, 0], [0, 3], [1, 3], [2, 3]];
         assert_eq!(&vtk[..4], &gmsh[..4]);
@@ -93,7 +103,10 @@ fn tet4_vtu_uses_vtk_tetra() {
     assert_eq!(types.len(), m.n_elements());
     assert!(types.iter().all(|&t| t == 10.0));
     let conn = array(&text, "connectivity");
-    assert_eq!(conn, m.elements.iter().map(|&c| c as f64).collect::<Vec<_>>());
+    assert_eq!(
+        conn,
+        m.elements.iter().map(|&c| c as f64).collect::<Vec<_>>()
+    );
 }
 
 #[test]
@@ -116,7 +129,10 @@ fn bad_point_data_is_an_error_and_writes_nothing() {
         match write_vtu(&m, &[d], &path) {
             Err(e @ MeshError::InvalidParameter { .. }) => {
                 let s = e.to_string();
-                assert!(s.contains(&format!("`{}`", d.name)) && s.contains(needle), "{s}");
+                assert!(
+                    s.contains(&format!("`{}`", d.name)) && s.contains(needle),
+                    "{s}"
+                );
             }
             other => panic!("expected InvalidParameter, got {other:?}"),
         }

@@ -75,7 +75,8 @@ fn positive(name: &str, v: f64) -> Result<(), MeshError> {
 /// `size` when absurdly many.
 fn divisions(len: f64, size: f64, min: usize) -> Result<usize, MeshError> {
     let n = (len / size).ceil();
-    if !(n <= MAX_ELEMENTS as f64) {
+    // NaN (from an infinite length over an infinite size) counts as too many.
+    if n.is_nan() || n > MAX_ELEMENTS as f64 {
         return Err(too_many(n));
     }
     Ok((n as usize).max(min))
@@ -307,7 +308,11 @@ impl Grid {
                 continue;
             }
             *slot = nodes.len();
-            let p = [g % dims[0], (g / dims[0]) % dims[1], g / (dims[0] * dims[1])];
+            let p = [
+                g % dims[0],
+                (g / dims[0]) % dims[1],
+                g / (dims[0] * dims[1]),
+            ];
             grid_of_node.push(p);
             nodes.push(coord(p));
         }

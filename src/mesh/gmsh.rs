@@ -198,7 +198,11 @@ fn parse_error(file: &str, line: usize, message: impl Into<String>) -> MeshError
 impl<'a> Tokens<'a> {
     fn next<T: std::str::FromStr>(&mut self, what: &str) -> Result<T, MeshError> {
         match self.it.next() {
-            None => Err(parse_error(self.file, self.line, format!("line ends before {what}"))),
+            None => Err(parse_error(
+                self.file,
+                self.line,
+                format!("line ends before {what}"),
+            )),
             Some(t) => t
                 .parse::<T>()
                 .map_err(|_| parse_error(self.file, self.line, format!("malformed {what} `{t}`"))),
@@ -209,7 +213,11 @@ impl<'a> Tokens<'a> {
         if v.is_finite() {
             Ok(v)
         } else {
-            Err(parse_error(self.file, self.line, format!("non-finite {what} `{v}`")))
+            Err(parse_error(
+                self.file,
+                self.line,
+                format!("non-finite {what} `{v}`"),
+            ))
         }
     }
     fn count(&mut self) -> usize {
@@ -291,10 +299,7 @@ impl<'a> Parser<'a> {
 
     fn parse(mut self) -> Result<(TetMesh, ReadReport), MeshError> {
         let mut first = true;
-        loop {
-            let Some((n, l)) = self.next_nonblank() else {
-                break;
-            };
+        while let Some((n, l)) = self.next_nonblank() {
             if first && l != "$MeshFormat" {
                 return Err(self.err(
                     n,
@@ -421,11 +426,7 @@ impl<'a> Parser<'a> {
             let dim: i32 = t.next("physical dimension")?;
             let tag: i64 = t.next("physical tag")?;
             // The name is the quoted rest of the line and may contain spaces.
-            let rest = l
-                .split_whitespace()
-                .skip(2)
-                .collect::<Vec<_>>()
-                .join(" ");
+            let rest = l.split_whitespace().skip(2).collect::<Vec<_>>().join(" ");
             let name = rest
                 .strip_prefix('"')
                 .and_then(|r| r.strip_suffix('"'))
@@ -576,7 +577,9 @@ impl<'a> Parser<'a> {
             if total > n_elements {
                 return Err(self.err(
                     bline,
-                    format!("element blocks hold more elements than the {n_elements} in the header"),
+                    format!(
+                        "element blocks hold more elements than the {n_elements} in the header"
+                    ),
                 ));
             }
             let kind = Kind::from_type(gtype);
@@ -602,7 +605,10 @@ impl<'a> Parser<'a> {
                     let nt: u64 = t.next("node tag")?;
                     self.elem_nodes.push(nt);
                 }
-                t.end(&format!("the {} nodes of element type {gtype}", kind.n_nodes()))?;
+                t.end(&format!(
+                    "the {} nodes of element type {gtype}",
+                    kind.n_nodes()
+                ))?;
                 self.elements.push(RawElement {
                     tag,
                     kind,
@@ -649,7 +655,10 @@ impl<'a> Parser<'a> {
                 let nt: u64 = t.next("node tag")?;
                 self.elem_nodes.push(nt);
             }
-            t.end(&format!("the {} nodes of element type {gtype}", kind.n_nodes()))?;
+            t.end(&format!(
+                "the {} nodes of element type {gtype}",
+                kind.n_nodes()
+            ))?;
             // The first tag is the physical group (0 = none), the second the elementary entity.
             let phys = match tags.first() {
                 Some(&p) if p != 0 => vec![p],
@@ -704,7 +713,10 @@ impl<'a> Parser<'a> {
             if let Some(prev) = tag_pos.insert(t, i) {
                 return Err(self.err(
                     self.node_lines[i],
-                    format!("duplicate node tag {t} (first at line {})", self.node_lines[prev]),
+                    format!(
+                        "duplicate node tag {t} (first at line {})",
+                        self.node_lines[prev]
+                    ),
                 ));
             }
         }
@@ -1040,10 +1052,12 @@ fn plan(mesh: &TetMesh) -> Result<Plan, MeshError> {
             name: name.clone(),
         });
         for &e in els {
-            let slot = member.get_mut(e).ok_or_else(|| MeshError::InvalidParameter {
-                name: format!("element set `{name}`"),
-                reason: format!("element {e} does not exist ({n_el} elements)"),
-            })?;
+            let slot = member
+                .get_mut(e)
+                .ok_or_else(|| MeshError::InvalidParameter {
+                    name: format!("element set `{name}`"),
+                    reason: format!("element {e} does not exist ({n_el} elements)"),
+                })?;
             slot.push(tag);
         }
     }
@@ -1191,7 +1205,10 @@ pub fn write_msh41(mesh: &TetMesh, path: &Path) -> Result<(), MeshError> {
     crate::io::write_atomic(path, |w| {
         write_header(w, "4.1", &plan.groups)?;
         let b = bbox(mesh);
-        let bb = format!("{:e} {:e} {:e} {:e} {:e} {:e}", b[0], b[1], b[2], b[3], b[4], b[5]);
+        let bb = format!(
+            "{:e} {:e} {:e} {:e} {:e} {:e}",
+            b[0], b[1], b[2], b[3], b[4], b[5]
+        );
         writeln!(
             w,
             "$Entities\n{} 0 {} {}",
@@ -1255,8 +1272,9 @@ pub fn write_msh41(mesh: &TetMesh, path: &Path) -> Result<(), MeshError> {
         let n_faces: usize = face_blocks.iter().map(|(_, f)| f.len() / npf).sum();
         let n_points: usize = point_blocks.iter().map(|(_, s)| s.len()).sum();
         let total = n_el + n_faces + n_points;
-        let n_blocks =
-            by_entity.iter().filter(|v| !v.is_empty()).count() + face_blocks.len() + point_blocks.len();
+        let n_blocks = by_entity.iter().filter(|v| !v.is_empty()).count()
+            + face_blocks.len()
+            + point_blocks.len();
         writeln!(w, "$Elements\n{n_blocks} {total} {} {total}", total.min(1))?;
         for (i, els) in by_entity.iter().enumerate() {
             if els.is_empty() {
@@ -1316,7 +1334,11 @@ pub fn write_msh22(mesh: &TetMesh, path: &Path) -> Result<(), MeshError> {
             .iter()
             .map(|(name, _)| mesh.face_sets[name].len() / npf)
             .sum();
-        let n_points: usize = plan.points.iter().map(|(name, _)| mesh.node_sets[name].len()).sum();
+        let n_points: usize = plan
+            .points
+            .iter()
+            .map(|(name, _)| mesh.node_sets[name].len())
+            .sum();
         writeln!(w, "$Elements\n{}", n_lines_tets + n_faces + n_points)?;
         for e in 0..n_el {
             let phys = &plan.volume_entities[plan.element_entity[e]];

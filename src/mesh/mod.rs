@@ -177,7 +177,7 @@ impl TetMesh {
         elements: Vec<usize>,
     ) -> Result<Self, MeshError> {
         let npe = order.nodes_per_element();
-        if elements.len() % npe != 0 {
+        if !elements.len().is_multiple_of(npe) {
             return Err(MeshError::InvalidParameter {
                 name: "elements".into(),
                 reason: format!(

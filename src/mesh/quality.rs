@@ -102,7 +102,8 @@ pub fn check_element_orientation(mesh: &TetMesh, e: usize) -> Result<(), MeshErr
     let p: [[f64; 3]; 4] = std::array::from_fn(|i| mesh.nodes[conn[i]]);
     let vol = super::tet_volume(p[0], p[1], p[2], p[3]);
     let lmax = longest_edge(&p);
-    if !(vol > 1e-12 * lmax.powi(3)) {
+    // NaN volumes (from non-finite coordinates) fail too.
+    if vol.is_nan() || vol <= 1e-12 * lmax.powi(3) {
         return Err(MeshError::InvertedElement {
             element: e,
             detail: format!(
@@ -145,9 +146,9 @@ pub fn quality(mesh: &TetMesh) -> Result<QualityReport, MeshError> {
         bbox_max: [f64::NEG_INFINITY; 3],
     };
     for p in &mesh.nodes {
-        for a in 0..3 {
-            r.bbox_min[a] = r.bbox_min[a].min(p[a]);
-            r.bbox_max[a] = r.bbox_max[a].max(p[a]);
+        for (a, &c) in p.iter().enumerate() {
+            r.bbox_min[a] = r.bbox_min[a].min(c);
+            r.bbox_max[a] = r.bbox_max[a].max(c);
         }
     }
     let mut sum_ar = 0.0;
@@ -207,7 +208,7 @@ pub fn check_midside_nodes(mesh: &TetMesh, rel_tol: f64) -> Result<(), MeshError
             let mid = std::array::from_fn(|i| 0.5 * (pa[i] + pb[i]));
             let len = norm(sub(pb, pa));
             let dist = norm(sub(pm, mid));
-            if !(dist <= rel_tol * len) {
+            if dist.is_nan() || dist > rel_tol * len {
                 return Err(MeshError::MidsideNode {
                     element: e,
                     local_node: 4 + k,
@@ -240,7 +241,11 @@ impl fmt::Display for QualityReport {
             self.bbox_max[1],
             self.bbox_max[2]
         )?;
-        writeln!(f, "volume            {:.6e} m³ (straight vertex tets)", self.volume)?;
+        writeln!(
+            f,
+            "volume            {:.6e} m³ (straight vertex tets)",
+            self.volume
+        )?;
         writeln!(
             f,
             "element volume    {:.3e} (element {}) .. {:.3e} m³",
@@ -283,7 +288,12 @@ mod tests {
 
     #[test]
     fn inverted_element_is_named() {
-        let mut nodes = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        let mut nodes = vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 1.0],
+        ];
         nodes.extend(nodes.clone());
         let m = TetMesh::new(nodes, ElementOrder::Tet4, vec![0, 1, 2, 3, 4, 6, 5, 7]).unwrap();
         match quality(&m) {
@@ -294,7 +304,12 @@ mod tests {
 
     #[test]
     fn misplaced_midside_node_is_named() {
-        let mut nodes = vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        let mut nodes = vec![
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 1.0],
+        ];
         for [a, b] in TET10_EDGES {
             nodes.push(std::array::from_fn(|i| 0.5 * (nodes[a][i] + nodes[b][i])));
         }

@@ -95,12 +95,7 @@ pub fn write_vtu(
 ) -> Result<(), MeshError> {
     validate(mesh, point_data)?;
     let n = mesh.n_nodes();
-    if let Some((e, &bad)) = mesh
-        .elements
-        .iter()
-        .enumerate()
-        .find(|(_, k)| **k >= n)
-    {
+    if let Some((e, &bad)) = mesh.elements.iter().enumerate().find(|(_, k)| **k >= n) {
         return Err(MeshError::NodeOutOfRange {
             element: e / mesh.nodes_per_element(),
             node: bad,
@@ -158,16 +153,25 @@ pub fn write_vtu(
             writeln!(w, "{}", s.join(" "))?;
         }
         writeln!(w, "</DataArray>")?;
-        writeln!(w, "<DataArray type=\"Int64\" Name=\"offsets\" format=\"ascii\">")?;
+        writeln!(
+            w,
+            "<DataArray type=\"Int64\" Name=\"offsets\" format=\"ascii\">"
+        )?;
         for e in 1..=n_el {
             writeln!(w, "{}", e * npe)?;
         }
         writeln!(w, "</DataArray>")?;
-        writeln!(w, "<DataArray type=\"UInt8\" Name=\"types\" format=\"ascii\">")?;
+        writeln!(
+            w,
+            "<DataArray type=\"UInt8\" Name=\"types\" format=\"ascii\">"
+        )?;
         for _ in 0..n_el {
             writeln!(w, "{cell_type}")?;
         }
-        writeln!(w, "</DataArray>\n</Cells>\n</Piece>\n</UnstructuredGrid>\n</VTKFile>")
+        writeln!(
+            w,
+            "</DataArray>\n</Cells>\n</Piece>\n</UnstructuredGrid>\n</VTKFile>"
+        )
     })?;
     Ok(())
 }

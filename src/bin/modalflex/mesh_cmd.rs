@@ -97,8 +97,10 @@ pub fn run(c: MeshCommand) -> anyhow::Result<()> {
         MeshCommand::Check(a) => {
             let text = std::fs::read(&a.file)
                 .with_context(|| format!("cannot read {}", a.file.display()))?;
-            let (mesh, report) =
-                gmsh::parse_msh(&String::from_utf8_lossy(&text), &a.file.display().to_string())?;
+            let (mesh, report) = gmsh::parse_msh(
+                &String::from_utf8_lossy(&text),
+                &a.file.display().to_string(),
+            )?;
             println!("{}: {report}", a.file.display());
             print_summary(&mesh).with_context(|| format!("in {}", a.file.display()))
         }
