@@ -383,3 +383,68 @@ fn invalid_tube_parameters_name_the_parameter() {
         assert!(e.contains(&format!("`{name}`")), "{e}");
     }
 }
+
+#[test]
+fn box_with_cavity_has_exact_volume_and_cavity_walls() {
+    use modalflex::mesh::generate::{BoxCavitySpec, box_with_cavity};
+    for order in [ElementOrder::Tet4, ElementOrder::Tet10] {
+        let outer = BoxSpec {
+            lx: 0.08,
+            ly: 0.06,
+            lz: 0.03,
+            size: 0.01,
+            order,
+        };
+        // Closed cavity, and one that opens through the top (z = lz).
+        for (lo, hi) in [
+            ([0.02, 0.015, 0.01], [0.055, 0.04, 0.02]),
+            ([0.02, 0.015, 0.01], [0.055, 0.04, 0.03]),
+        ] {
+            let m = box_with_cavity(&BoxCavitySpec {
+                outer,
+                cavity_min: lo,
+                cavity_max: hi,
+            })
+            .unwrap();
+            check_orientation(&m).unwrap();
+            check_midside_nodes(&m, 1e-12).unwrap();
+            let v: f64 = (0..m.n_elements()).map(|e| m.vertex_volume(e)).sum();
+            let want = 0.08 * 0.06 * 0.03 - (0..3).map(|a| hi[a] - lo[a]).product::<f64>();
+            assert!((v - want).abs() < 1e-12 * want, "{v} vs {want}");
+            let npf = order.nodes_per_face();
+            let n_faces: usize = m.face_sets.values().map(|f| f.len() / npf).sum();
+            assert_eq!(n_faces, m.boundary_faces().len());
+            // Cavity wall faces lie on a cavity plane, inside the cavity's extent, and their
+            // normals point into the cavity (out of the body).
+            let mut area = 0.0;
+            for f in m.face_sets["cavity"].chunks_exact(npf) {
+                let c = centroid(&m, f);
+                let nv = normal(&m, f);
+                let axis = (0..3).max_by(|&a, &b| nv[a].abs().total_cmp(&nv[b].abs())).unwrap();
+                let on_lo = f.iter().all(|&n| m.nodes[n][axis] == lo[axis]);
+                let on_hi = f.iter().all(|&n| m.nodes[n][axis] == hi[axis]);
+                assert!(on_lo || on_hi, "cavity face off the cavity planes");
+                assert!((0..3).all(|a| c[a] > lo[a] - 1e-12 && c[a] < hi[a] + 1e-12));
+                assert!(if on_lo { nv[axis] > 0.0 } else { nv[axis] < 0.0 });
+                area += 0.5 * nv[axis].abs();
+            }
+            let d: Vec<f64> = (0..3).map(|a| hi[a] - lo[a]).collect();
+            let closed = 2.0 * (d[0] * d[1] + d[1] * d[2] + d[0] * d[2]);
+            let want_area = if hi[2] == 0.03 { closed - d[0] * d[1] } else { closed };
+            assert!((area - want_area).abs() < 1e-12 * want_area, "{area} vs {want_area}");
+        }
+    }
+    let bad = BoxCavitySpec {
+        outer: BoxSpec {
+            lx: 1.0,
+            ly: 1.0,
+            lz: 1.0,
+            size: 0.5,
+            order: ElementOrder::Tet4,
+        },
+        cavity_min: [0.2, 0.2, 0.6],
+        cavity_max: [0.8, 0.8, 0.4],
+    };
+    let e = box_with_cavity(&bad).unwrap_err().to_string();
+    assert!(e.contains("cavity") && e.contains("(z)"), "{e}");
+}

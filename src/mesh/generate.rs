@@ -168,32 +168,114 @@ pub fn tube(spec: &TubeSpec) -> Result<TetMesh, MeshError> {
             None
         }
     };
-    grid.build(spec.order, coord, classify, &["bore", "outer", "ends"])
+    grid.build(spec.order, coord, |_| true, classify, &["bore", "outer", "ends"])
 }
 
 /// Axis-aligned box [0, lx] × [0, ly] × [0, lz] (m), `ceil(l/size)` (≥ 1) divisions per edge,
 /// each cell split into six tetrahedra. Sets: face + node sets `xmin`, `xmax`, `ymin`, `ymax`,
 /// `zmin`, `zmax`, node set `volume` (all nodes), element set `volume` (all elements).
 pub fn box_mesh(spec: &BoxSpec) -> Result<TetMesh, MeshError> {
+    box_grid(spec, None)
+}
+
+/// A box (see [`BoxSpec`]) with an axis-aligned box-shaped cavity removed, e.g. a palm with
+/// room for the metacarpals; all in metres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BoxCavitySpec {
+    /// The outer box.
+    pub outer: BoxSpec,
+    /// Minimum corner of the cavity (m); each coordinate in [0, l).
+    pub cavity_min: [f64; 3],
+    /// Maximum corner of the cavity (m); each coordinate in (min, l].
+    pub cavity_max: [f64; 3],
+}
+
+/// [`box_mesh`] with the cavity of `spec` removed. The grid lines pass through the cavity's
+/// planes (each of the up to three segments per axis divided by `ceil(segment/size)`), so the
+/// cavity walls are meshed exactly. A cavity touching the outer boundary opens through it.
+/// Sets: those of [`box_mesh`] (with holes where the cavity opens) plus the face + node set
+/// `cavity` (the cavity walls inside the box).
+pub fn box_with_cavity(spec: &BoxCavitySpec) -> Result<TetMesh, MeshError> {
+    box_grid(&spec.outer, Some((spec.cavity_min, spec.cavity_max)))
+}
+
+fn box_grid(spec: &BoxSpec, cavity: Option<([f64; 3], [f64; 3])>) -> Result<TetMesh, MeshError> {
     positive("lx", spec.lx)?;
     positive("ly", spec.ly)?;
     positive("lz", spec.lz)?;
     positive("size", spec.size)?;
-    let n = [
-        divisions(spec.lx, spec.size, 1)?,
-        divisions(spec.ly, spec.size, 1)?,
-        divisions(spec.lz, spec.size, 1)?,
-    ];
+    let l = [spec.lx, spec.ly, spec.lz];
+    // Grid line coordinates per axis, exact at the box and cavity planes.
+    let mut lines: [Vec<f64>; 3] = Default::default();
+    let mut cavity_cells = [(0usize, 0usize); 3];
+    for a in 0..3 {
+        let mut breaks = vec![0.0];
+        if let Some((lo, hi)) = cavity {
+            let axis = ["x", "y", "z"][a];
+            let ok = lo[a].is_finite()
+                && hi[a].is_finite()
+                && lo[a] >= 0.0
+                && lo[a] < hi[a]
+                && hi[a] <= l[a];
+            if !ok {
+                return Err(MeshError::InvalidParameter {
+                    name: format!("cavity_min/cavity_max ({axis})"),
+                    reason: format!(
+                        "need 0 <= min < max <= {} m, got min {} m, max {} m",
+                        l[a], lo[a], hi[a]
+                    ),
+                });
+            }
+            breaks.extend([lo[a], hi[a]]);
+        }
+        breaks.push(l[a]);
+        breaks.dedup();
+        let mut xs = vec![0.0];
+        for w in breaks.windows(2) {
+            if let Some((lo, hi)) = cavity {
+                if w[0] == lo[a] {
+                    cavity_cells[a].0 = xs.len() - 1;
+                }
+                if w[1] == hi[a] {
+                    cavity_cells[a].1 = xs.len() - 1 + divisions(w[1] - w[0], spec.size, 1)?;
+                }
+            }
+            let n = divisions(w[1] - w[0], spec.size, 1)?;
+            if n > MAX_ELEMENTS {
+                return Err(too_many(n as f64));
+            }
+            xs.extend((1..=n).map(|k| lerp(w[0], w[1], k, n)));
+        }
+        lines[a] = xs;
+    }
+    let n = [lines[0].len() - 1, lines[1].len() - 1, lines[2].len() - 1];
     let n_el = 6.0 * n.iter().map(|&k| k as f64).product::<f64>();
     if n_el > MAX_ELEMENTS as f64 {
         return Err(too_many(n_el));
     }
-    let l = [spec.lx, spec.ly, spec.lz];
+    if cavity.is_some() && (0..3).all(|a| cavity_cells[a] == (0, n[a])) {
+        return Err(MeshError::InvalidParameter {
+            name: "cavity_min/cavity_max".into(),
+            reason: "the cavity fills the whole box".into(),
+        });
+    }
     let grid = Grid {
         n,
         periodic_1: false,
     };
-    let coord = |p: [usize; 3]| std::array::from_fn(|a| lerp(0.0, l[a], p[a], 2 * n[a]));
+    let coord = |p: [usize; 3]| {
+        std::array::from_fn(|a| {
+            let i = p[a] / 2;
+            if p[a] % 2 == 0 {
+                lines[a][i]
+            } else {
+                0.5 * (lines[a][i] + lines[a][i + 1])
+            }
+        })
+    };
+    let keep = |c: [usize; 3]| {
+        cavity.is_none() || !(0..3).all(|a| c[a] >= cavity_cells[a].0 && c[a] < cavity_cells[a].1)
+    };
     let classify = |f: &[[usize; 3]; 3]| {
         const NAMES: [[&str; 2]; 3] = [["xmin", "xmax"], ["ymin", "ymax"], ["zmin", "zmax"]];
         for a in 0..3 {
@@ -204,14 +286,14 @@ pub fn box_mesh(spec: &BoxSpec) -> Result<TetMesh, MeshError> {
                 return Some(NAMES[a][1]);
             }
         }
-        None
+        // Any other boundary face is a cavity wall.
+        Some("cavity")
     };
-    grid.build(
-        spec.order,
-        coord,
-        classify,
-        &["xmin", "xmax", "ymin", "ymax", "zmin", "zmax"],
-    )
+    let mut names = vec!["xmin", "xmax", "ymin", "ymax", "zmin", "zmax"];
+    if cavity.is_some() {
+        names.push("cavity");
+    }
+    grid.build(spec.order, coord, keep, classify, &names)
 }
 
 /// A structured grid of `n[0] × n[1] × n[2]` cells in parameter space, optionally periodic in
@@ -256,10 +338,12 @@ impl Grid {
     /// Builds the mesh. `coord` maps a doubled grid index to physical coordinates; the map
     /// must preserve orientation (positive Jacobian). `classify` names the boundary face with
     /// the given doubled vertex indices; `face_set_names` lists every name it can return.
+    /// Only the cells for which `keep` (cell index) is true are meshed.
     fn build(
         &self,
         order: ElementOrder,
         coord: impl Fn([usize; 3]) -> [f64; 3],
+        keep: impl Fn([usize; 3]) -> bool,
         classify: impl Fn(&[[usize; 3]; 3]) -> Option<&'static str>,
         face_set_names: &[&str],
     ) -> Result<TetMesh, MeshError> {
@@ -272,6 +356,9 @@ impl Grid {
         for k in 0..self.n[2] {
             for j in 0..self.n[1] {
                 for i in 0..self.n[0] {
+                    if !keep([i, j, k]) {
+                        continue;
+                    }
                     let c = [2 * i, 2 * j, 2 * k];
                     for (perm, even) in PERMUTATIONS {
                         let mut v = [c; 4];
