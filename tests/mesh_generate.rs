@@ -420,18 +420,31 @@ fn box_with_cavity_has_exact_volume_and_cavity_walls() {
             for f in m.face_sets["cavity"].chunks_exact(npf) {
                 let c = centroid(&m, f);
                 let nv = normal(&m, f);
-                let axis = (0..3).max_by(|&a, &b| nv[a].abs().total_cmp(&nv[b].abs())).unwrap();
+                let axis = (0..3)
+                    .max_by(|&a, &b| nv[a].abs().total_cmp(&nv[b].abs()))
+                    .unwrap();
                 let on_lo = f.iter().all(|&n| m.nodes[n][axis] == lo[axis]);
                 let on_hi = f.iter().all(|&n| m.nodes[n][axis] == hi[axis]);
                 assert!(on_lo || on_hi, "cavity face off the cavity planes");
                 assert!((0..3).all(|a| c[a] > lo[a] - 1e-12 && c[a] < hi[a] + 1e-12));
-                assert!(if on_lo { nv[axis] > 0.0 } else { nv[axis] < 0.0 });
+                assert!(if on_lo {
+                    nv[axis] > 0.0
+                } else {
+                    nv[axis] < 0.0
+                });
                 area += 0.5 * nv[axis].abs();
             }
             let d: Vec<f64> = (0..3).map(|a| hi[a] - lo[a]).collect();
             let closed = 2.0 * (d[0] * d[1] + d[1] * d[2] + d[0] * d[2]);
-            let want_area = if hi[2] == 0.03 { closed - d[0] * d[1] } else { closed };
-            assert!((area - want_area).abs() < 1e-12 * want_area, "{area} vs {want_area}");
+            let want_area = if hi[2] == 0.03 {
+                closed - d[0] * d[1]
+            } else {
+                closed
+            };
+            assert!(
+                (area - want_area).abs() < 1e-12 * want_area,
+                "{area} vs {want_area}"
+            );
         }
     }
     let bad = BoxCavitySpec {

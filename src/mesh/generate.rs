@@ -168,7 +168,13 @@ pub fn tube(spec: &TubeSpec) -> Result<TetMesh, MeshError> {
             None
         }
     };
-    grid.build(spec.order, coord, |_| true, classify, &["bore", "outer", "ends"])
+    grid.build(
+        spec.order,
+        coord,
+        |_| true,
+        classify,
+        &["bore", "outer", "ends"],
+    )
 }
 
 /// Axis-aligned box [0, lx] × [0, ly] × [0, lz] (m), `ceil(l/size)` (≥ 1) divisions per edge,

@@ -2,10 +2,15 @@
 //! (or VTU when the output ends in `.vtu`), or check an existing MSH file.
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use modalflex::mesh::generate::{BoxSpec, TubeSpec, box_mesh, tube};
+use modalflex::mesh::generate::{
+    BoxCavitySpec, BoxSpec, TubeSpec, box_mesh, box_with_cavity, tube,
+};
 use modalflex::mesh::{ElementOrder, TetMesh, gmsh, quality, vtk};
+// writeln! instead of println!: a closed pipe (`| head`) is then an error, not a panic.
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// The `modalflex mesh` subcommands.
 #[derive(Subcommand)]
 pub enum MeshCommand {
     /// Hollow circular cylinder along z (z from 0 to length), centred on x = y = 0.
@@ -17,6 +22,7 @@ pub enum MeshCommand {
     Check(CheckArgs),
 }
 
+/// Arguments of `modalflex mesh tube` (lengths in m).
 #[derive(Args)]
 pub struct TubeArgs {
     /// Outer diameter (m).
@@ -39,6 +45,7 @@ pub struct TubeArgs {
     output: PathBuf,
 }
 
+/// Arguments of `modalflex mesh box` (lengths in m).
 #[derive(Args)]
 pub struct BoxArgs {
     /// Edge length along x (m).
@@ -56,11 +63,18 @@ pub struct BoxArgs {
     /// Element order: 1 (Tet4) or 2 (Tet10).
     #[arg(long, default_value_t = 2)]
     order: usize,
+    /// Optional box-shaped cavity: minimum corner `x,y,z` (m). Adds the set `cavity`.
+    #[arg(long, value_parser = parse_point, requires = "cavity_max")]
+    cavity_min: Option<[f64; 3]>,
+    /// Optional box-shaped cavity: maximum corner `x,y,z` (m).
+    #[arg(long, value_parser = parse_point, requires = "cavity_min")]
+    cavity_max: Option<[f64; 3]>,
     /// Output file: .msh (Gmsh MSH 4.1 ASCII) or .vtu (ParaView).
     #[arg(short, long)]
     output: PathBuf,
 }
 
+/// Arguments of `modalflex mesh check`.
 #[derive(Args)]
 pub struct CheckArgs {
     /// Gmsh MSH file to read.
@@ -91,7 +105,15 @@ pub fn run(c: MeshCommand) -> anyhow::Result<()> {
                 size: a.size,
                 order,
             };
-            let mesh = box_mesh(&spec).context("cannot generate the box mesh")?;
+            let mesh = match (a.cavity_min, a.cavity_max) {
+                (Some(lo), Some(hi)) => box_with_cavity(&BoxCavitySpec {
+                    outer: spec,
+                    cavity_min: lo,
+                    cavity_max: hi,
+                }),
+                _ => box_mesh(&spec),
+            }
+            .context("cannot generate the box mesh")?;
             finish(&mesh, &a.output)
         }
         MeshCommand::Check(a) => {
@@ -101,16 +123,27 @@ pub fn run(c: MeshCommand) -> anyhow::Result<()> {
                 &String::from_utf8_lossy(&text),
                 &a.file.display().to_string(),
             )?;
-            println!("{}: {report}", a.file.display());
+            writeln!(std::io::stdout(), "{}: {report}", a.file.display())?;
             print_summary(&mesh).with_context(|| format!("in {}", a.file.display()))
         }
     }
 }
 
+/// Parses `x,y,z` (three numbers separated by commas).
+fn parse_point(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("`{s}`: {e}"))?;
+    <[f64; 3]>::try_from(v).map_err(|v| format!("`{s}`: expected 3 numbers x,y,z, got {}", v.len()))
+}
+
 fn print_summary(mesh: &TetMesh) -> anyhow::Result<()> {
     let q = quality::quality(mesh)?;
     quality::check_midside_nodes(mesh, 0.25)?;
-    println!("{q}");
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "{q}")?;
     for (name, nodes) in &mesh.node_sets {
         let faces = mesh
             .face_sets
@@ -122,7 +155,7 @@ fn print_summary(mesh: &TetMesh) -> anyhow::Result<()> {
             .get(name)
             .map(|e| format!(", {} elements", e.len()))
             .unwrap_or_default();
-        println!("set {name:<10} {} nodes{faces}{els}", nodes.len());
+        writeln!(out, "set {name:<10} {} nodes{faces}{els}", nodes.len())?;
     }
     Ok(())
 }
@@ -137,7 +170,10 @@ fn finish(mesh: &TetMesh, output: &Path) -> anyhow::Result<()> {
     } else {
         gmsh::write_msh41(mesh, output)
     }
-    .with_context(|| format!("cannot write {}", output.display()))?;
-    println!("wrote {}", output.display());
+    // The error already names the file and its cause; the plain message avoids repeating the
+    // cause, which anyhow's `{:#}` would print again from the source chain.
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+
+    writeln!(std::io::stdout(), "wrote {}", output.display())?;
     Ok(())
 }
