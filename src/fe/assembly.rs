@@ -1,1 +1,616 @@
-//! todo
+//! DOF numbering, the shared sparsity pattern, and parallel assembly of K (N/m) and M (kg).
+//!
+//! How it works (DESIGN §5, notes `rust-api.md` §6):
+//! - [`DofMap`] numbers the free DOFs node by node (x, y, z), skipping fixed ones.
+//! - [`AssemblyPlan::new`] computes once: the node graph (nodes sharing an element), the CSC
+//!   pattern over the free DOFs (both triangles, sorted row indices, shared by K and M), for
+//!   every element the offset of each of its node pairs inside the columns, and a greedy
+//!   element colouring in which no two elements of one colour share a node.
+//! - [`AssemblyPlan::assemble`] computes every element matrix exactly once and scatters it.
+//!   The colours are processed one after another and the elements of one colour in parallel
+//!   (rayon). Elements of one colour share no node, hence no matrix entry, so the scatter is
+//!   race-free; every entry receives its contributions in colour order, so the result is
+//!   bitwise deterministic whatever the thread count. The values live in `AtomicU64`s during
+//!   the scatter only so that this is expressible in safe Rust: with the colouring there is
+//!   never contention, and relaxed load/store compile to plain moves.
+
+use super::element::{
+    BlockMatrix, ElementRules, Shape, Tet4, Tet10, element_mass, element_stiffness,
+    element_volume,
+};
+use super::{FeError, Material};
+use crate::mesh::{ElementOrder, TetMesh};
+use faer::sparse::{SparseColMat, SparseColMatRef, SymbolicSparseColMat, Triplet};
+use rayon::prelude::*;
+use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Marker of a fixed DOF in [`DofMap`]'s table.
+const FIXED: usize = usize::MAX;
+
+/// Numbering of the free DOFs: maps (node, component) to a free DOF index or "fixed".
+///
+/// Order: node-major, components x, y, z (0, 1, 2), fixed DOFs removed; so free DOF indices
+/// increase with (node, component).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct DofMap {
+    /// Free index of global DOF `3 node + comp`, or `FIXED`.
+    free_of: Vec<usize>,
+    /// Global DOF `3 node + comp` of each free DOF.
+    global_of: Vec<usize>,
+}
+
+impl DofMap {
+    fn from_fixed_mask(fixed: &[bool]) -> Self {
+        let mut free_of = vec![FIXED; fixed.len()];
+        let mut global_of = Vec::with_capacity(fixed.len());
+        for (g, &f) in fixed.iter().enumerate() {
+            if !f {
+                free_of[g] = global_of.len();
+                global_of.push(g);
+            }
+        }
+        DofMap { free_of, global_of }
+    }
+
+    /// Every DOF of `n_nodes` nodes free (a free-free body: K has six rigid-body modes).
+    pub fn all_free(n_nodes: usize) -> Self {
+        Self::from_fixed_mask(&vec![false; 3 * n_nodes])
+    }
+
+    /// All three components of the listed nodes fixed (duplicates allowed).
+    pub fn fixing_nodes(n_nodes: usize, nodes: &[usize]) -> Result<Self, FeError> {
+        let mut fixed = vec![false; 3 * n_nodes];
+        for &n in nodes {
+            if n >= n_nodes {
+                return Err(FeError::NodeOutOfRange { node: n, n_nodes });
+            }
+            fixed[3 * n..3 * n + 3].fill(true);
+        }
+        Ok(Self::from_fixed_mask(&fixed))
+    }
+
+    /// Individual components fixed: each pair is (node, component) with component 0 = x,
+    /// 1 = y, 2 = z.
+    pub fn fixing_dofs(n_nodes: usize, dofs: &[(usize, usize)]) -> Result<Self, FeError> {
+        let mut fixed = vec![false; 3 * n_nodes];
+        for &(n, c) in dofs {
+            if n >= n_nodes {
+                return Err(FeError::NodeOutOfRange { node: n, n_nodes });
+            }
+            if c >= 3 {
+                return Err(FeError::ComponentOutOfRange {
+                    node: n,
+                    component: c,
+                });
+            }
+            fixed[3 * n + c] = true;
+        }
+        Ok(Self::from_fixed_mask(&fixed))
+    }
+
+    /// All three components of every node in the named node sets of `mesh` fixed (clamped).
+    /// An unknown name gives [`crate::mesh::MeshError::UnknownSet`] listing the sets the mesh
+    /// has.
+    pub fn fixing_sets(mesh: &TetMesh, names: &[&str]) -> Result<Self, FeError> {
+        let mut nodes = Vec::new();
+        for name in names {
+            nodes.extend_from_slice(mesh.node_set(name)?);
+        }
+        Self::fixing_nodes(mesh.n_nodes(), &nodes)
+    }
+
+    /// Number of nodes the map was built for.
+    pub fn n_nodes(&self) -> usize {
+        self.free_of.len() / 3
+    }
+
+    /// Number of free DOFs (the size of K and M).
+    pub fn n_free(&self) -> usize {
+        self.global_of.len()
+    }
+
+    /// Number of fixed DOFs.
+    pub fn n_fixed(&self) -> usize {
+        self.free_of.len() - self.global_of.len()
+    }
+
+    /// The free DOF index of component `comp` (0 = x, 1 = y, 2 = z) of `node`; `None` if it is
+    /// fixed or out of range.
+    #[inline]
+    pub fn free_dof(&self, node: usize, comp: usize) -> Option<usize> {
+        if comp >= 3 {
+            return None;
+        }
+        match self.free_of.get(3 * node + comp) {
+            Some(&d) if d != FIXED => Some(d),
+            _ => None,
+        }
+    }
+
+    /// The (node, component) of free DOF `dof`; `None` if `dof ≥ n_free()`.
+    pub fn node_component(&self, dof: usize) -> Option<(usize, usize)> {
+        self.global_of.get(dof).map(|&g| (g / 3, g % 3))
+    }
+
+    /// True if every component of `node` is fixed.
+    pub fn is_node_fixed(&self, node: usize) -> bool {
+        (0..3).all(|c| self.free_dof(node, c).is_none())
+    }
+
+    /// Restricts a full nodal vector (length 3 · n_nodes, node-major x, y, z) to the free DOFs.
+    pub fn to_free(&self, full: &[f64]) -> Result<Vec<f64>, FeError> {
+        if full.len() != self.free_of.len() {
+            return Err(FeError::LengthMismatch {
+                expected: self.free_of.len(),
+                got: full.len(),
+            });
+        }
+        Ok(self.global_of.iter().map(|&g| full[g]).collect())
+    }
+
+    /// Expands a free-DOF vector to a full nodal vector (length 3 · n_nodes), fixed DOFs = 0.
+    pub fn to_full(&self, free: &[f64]) -> Result<Vec<f64>, FeError> {
+        if free.len() != self.global_of.len() {
+            return Err(FeError::LengthMismatch {
+                expected: self.global_of.len(),
+                got: free.len(),
+            });
+        }
+        let mut full = vec![0.0; self.free_of.len()];
+        for (&g, &v) in self.global_of.iter().zip(free) {
+            full[g] = v;
+        }
+        Ok(full)
+    }
+
+    /// Writes the DOF table as CSV, header `dof,node,component`, one line per free DOF
+    /// (zero-based indices, component `x`, `y` or `z`); atomic write.
+    pub fn write_csv(&self, path: &Path) -> Result<(), FeError> {
+        crate::io::write_atomic(path, |w| {
+            writeln!(w, "dof,node,component")?;
+            for (d, &g) in self.global_of.iter().enumerate() {
+                writeln!(w, "{d},{},{}", g / 3, ["x", "y", "z"][g % 3])?;
+            }
+            Ok(())
+        })?;
+        Ok(())
+    }
+}
+
+/// Everything about assembly that depends only on the mesh and the DOF map, computed once:
+/// the shared CSC pattern of K and M, the scatter offsets and the element colouring.
+/// Reuse one plan for every material (E, ν, ρ) on the same mesh.
+#[derive(Clone, Debug)]
+pub struct AssemblyPlan {
+    order: ElementOrder,
+    rules: ElementRules,
+    nodes: Vec<[f64; 3]>,
+    elements: Vec<usize>,
+    dofmap: DofMap,
+    symbolic: SymbolicSparseColMat<usize>,
+    /// Per node, the rank of each component among the node's free components (`u8::MAX` if
+    /// fixed): the row offset of DOF (a, i) inside node a's row group of any column.
+    comp_rank: Vec<[u8; 3]>,
+    /// Per element, `npe²` offsets: `[a·npe + b]` is where node a's row group starts inside
+    /// every column of node b.
+    pair_offset: Vec<u32>,
+    /// Element colouring: colour c holds `colour_elems[colour_ptr[c]..colour_ptr[c+1]]`.
+    colour_ptr: Vec<usize>,
+    colour_elems: Vec<usize>,
+}
+
+impl AssemblyPlan {
+    /// Plan with the default quadrature rules of the mesh's element order
+    /// ([`ElementRules::default_for`]). Fails with [`FeError::BadJacobian`] naming the
+    /// lowest-numbered element with det J ≤ 0 at a quadrature point, [`FeError::OrphanNode`]
+    /// for a free node in no element, or [`FeError::DofMapMismatch`].
+    pub fn new(mesh: &TetMesh, dofmap: &DofMap) -> Result<Self, FeError> {
+        Self::with_rules(mesh, dofmap, ElementRules::default_for(mesh.order))
+    }
+
+    /// Plan with explicit quadrature rules (e.g. Keast's 11-point rule for comparison).
+    pub fn with_rules(
+        mesh: &TetMesh,
+        dofmap: &DofMap,
+        rules: ElementRules,
+    ) -> Result<Self, FeError> {
+        let n_nodes = mesh.n_nodes();
+        if dofmap.n_nodes() != n_nodes {
+            return Err(FeError::DofMapMismatch {
+                dofmap_nodes: dofmap.n_nodes(),
+                mesh_nodes: n_nodes,
+            });
+        }
+        let npe = mesh.nodes_per_element();
+        let ne = mesh.n_elements();
+
+        // Geometry check first, deterministic: the lowest bad element is reported.
+        let bad = (0..ne).into_par_iter().find_map_first(|e| {
+            [&rules.stiffness, &rules.mass]
+                .into_iter()
+                .find_map(|rule| match mesh.order {
+                    ElementOrder::Tet4 => {
+                        element_volume::<Tet4, 4>(&mesh.element_coords::<4>(e), rule, e).err()
+                    }
+                    ElementOrder::Tet10 => {
+                        element_volume::<Tet10, 10>(&mesh.element_coords::<10>(e), rule, e)
+                            .err()
+                    }
+                })
+        });
+        if let Some(err) = bad {
+            return Err(err);
+        }
+
+        // Node → element incidence (CSR).
+        let mut inc_ptr = vec![0usize; n_nodes + 1];
+        for &n in &mesh.elements {
+            inc_ptr[n + 1] += 1;
+        }
+        for i in 0..n_nodes {
+            inc_ptr[i + 1] += inc_ptr[i];
+        }
+        let mut inc = vec![0usize; mesh.elements.len()];
+        let mut fill = inc_ptr.clone();
+        for (e, conn) in mesh.element_iter().enumerate() {
+            for &n in conn {
+                inc[fill[n]] = e;
+                fill[n] += 1;
+            }
+        }
+        if let Some(node) =
+            (0..n_nodes).find(|&n| inc_ptr[n] == inc_ptr[n + 1] && !dofmap.is_node_fixed(n))
+        {
+            return Err(FeError::OrphanNode { node });
+        }
+
+        let comp_rank: Vec<[u8; 3]> = (0..n_nodes)
+            .map(|n| {
+                let mut r = [u8::MAX; 3];
+                let mut k = 0u8;
+                for (c, rc) in r.iter_mut().enumerate() {
+                    if dofmap.free_dof(n, c).is_some() {
+                        *rc = k;
+                        k += 1;
+                    }
+                }
+                r
+            })
+            .collect();
+        let n_free_of = |n: usize| comp_rank[n].iter().filter(|&&r| r != u8::MAX).count();
+
+        // Node graph: sorted neighbours (including the node itself) and, per neighbour, the
+        // offset of its row group inside a column of this node.
+        let adjacency: Vec<(Vec<usize>, Vec<u32>)> = (0..n_nodes)
+            .into_par_iter()
+            .map(|b| {
+                let mut adj: Vec<usize> = inc[inc_ptr[b]..inc_ptr[b + 1]]
+                    .iter()
+                    .flat_map(|&e| mesh.element(e).iter().copied())
+                    .collect();
+                adj.sort_unstable();
+                adj.dedup();
+                let mut off = Vec::with_capacity(adj.len());
+                let mut acc = 0usize;
+                for &a in &adj {
+                    off.push(acc as u32);
+                    acc += n_free_of(a);
+                }
+                (adj, off)
+            })
+            .collect();
+
+        // CSC pattern over the free DOFs. Every column of node b has the same rows: the free
+        // DOFs of b's neighbours, already sorted because free indices grow with (node, comp).
+        let n = dofmap.n_free();
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        col_ptr.push(0usize);
+        let mut nnz = 0usize;
+        for (b, (adj, _)) in adjacency.iter().enumerate() {
+            let len: usize = adj.iter().map(|&a| n_free_of(a)).sum();
+            for _ in 0..n_free_of(b) {
+                nnz += len;
+                col_ptr.push(nnz);
+            }
+        }
+        let mut row_idx = Vec::with_capacity(nnz);
+        for (b, (adj, _)) in adjacency.iter().enumerate() {
+            let start = row_idx.len();
+            for &a in adj {
+                row_idx.extend((0..3).filter_map(|i| dofmap.free_dof(a, i)));
+            }
+            let end = row_idx.len();
+            for _ in 1..n_free_of(b) {
+                row_idx.extend_from_within(start..end);
+            }
+            if n_free_of(b) == 0 {
+                row_idx.truncate(start);
+            }
+        }
+        debug_assert_eq!(row_idx.len(), nnz);
+        let symbolic = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
+
+        // Per-element scatter offsets.
+        let mut pair_offset = vec![0u32; ne * npe * npe];
+        pair_offset
+            .par_chunks_mut(npe * npe)
+            .enumerate()
+            .for_each(|(e, off)| {
+                let conn = mesh.element(e);
+                for (b, &nb) in conn.iter().enumerate() {
+                    let (adj, adj_off) = &adjacency[nb];
+                    for (a, &na) in conn.iter().enumerate() {
+                        // Always found: a and b share element e.
+                        let p = adj.binary_search(&na).unwrap_or(0);
+                        off[a * npe + b] = adj_off[p];
+                    }
+                }
+            });
+
+        // Greedy colouring in element order: the smallest colour not used by any already
+        // coloured element sharing a node.
+        let mut colour = vec![usize::MAX; ne];
+        let mut stamp: Vec<usize> = Vec::new();
+        let mut n_colours = 0usize;
+        for e in 0..ne {
+            for &v in mesh.element(e) {
+                for &f in &inc[inc_ptr[v]..inc_ptr[v + 1]] {
+                    let c = colour[f];
+                    if c != usize::MAX {
+                        stamp[c] = e + 1;
+                    }
+                }
+            }
+            let c = (0..n_colours).find(|&c| stamp[c] != e + 1).unwrap_or(n_colours);
+            if c == n_colours {
+                n_colours += 1;
+                stamp.push(0);
+            }
+            colour[e] = c;
+        }
+        let mut colour_ptr = vec![0usize; n_colours + 1];
+        for &c in &colour {
+            colour_ptr[c + 1] += 1;
+        }
+        for c in 0..n_colours {
+            colour_ptr[c + 1] += colour_ptr[c];
+        }
+        let mut colour_elems = vec![0usize; ne];
+        let mut fill = colour_ptr.clone();
+        for (e, &c) in colour.iter().enumerate() {
+            colour_elems[fill[c]] = e;
+            fill[c] += 1;
+        }
+
+        Ok(AssemblyPlan {
+            order: mesh.order,
+            rules,
+            nodes: mesh.nodes.clone(),
+            elements: mesh.elements.clone(),
+            dofmap: dofmap.clone(),
+            symbolic,
+            comp_rank,
+            pair_offset,
+            colour_ptr,
+            colour_elems,
+        })
+    }
+
+    /// The DOF map the plan was built with.
+    pub fn dofmap(&self) -> &DofMap {
+        &self.dofmap
+    }
+
+    /// The shared CSC pattern of K and M (n_free × n_free, both triangles).
+    pub fn symbolic(&self) -> &SymbolicSparseColMat<usize> {
+        &self.symbolic
+    }
+
+    /// Number of stored entries of K (and of M).
+    pub fn nnz(&self) -> usize {
+        self.symbolic.row_idx().len()
+    }
+
+    /// Number of element colours (parallel assembly runs one colour at a time).
+    pub fn n_colours(&self) -> usize {
+        self.colour_ptr.len() - 1
+    }
+
+    /// The quadrature rules in use.
+    pub fn rules(&self) -> &ElementRules {
+        &self.rules
+    }
+
+    /// Number of elements.
+    pub fn n_elements(&self) -> usize {
+        self.elements.len() / self.order.nodes_per_element()
+    }
+
+    /// Assembles stiffness K (N/m) and consistent mass M (kg) over the free DOFs, in parallel
+    /// (rayon) and deterministically. Both share [`Self::symbolic`] and store both triangles.
+    /// Fails with [`FeError::InvalidMaterial`] before any work if the material is invalid.
+    pub fn assemble(
+        &self,
+        material: &Material,
+    ) -> Result<(SparseColMat<usize, f64>, SparseColMat<usize, f64>), FeError> {
+        material.validate()?;
+        let nnz = self.nnz();
+        let kv: Vec<AtomicU64> = (0..nnz).map(|_| AtomicU64::new(0)).collect();
+        let mv: Vec<AtomicU64> = (0..nnz).map(|_| AtomicU64::new(0)).collect();
+        let lambda = material.lame_lambda();
+        let mu = material.shear_modulus();
+        let rho = material.density;
+        match self.order {
+            ElementOrder::Tet4 => self.fill::<Tet4, 4>(lambda, mu, rho, &kv, &mv)?,
+            ElementOrder::Tet10 => self.fill::<Tet10, 10>(lambda, mu, rho, &kv, &mv)?,
+        }
+        // Same size and alignment: this collect reuses the allocation in place.
+        let to_f64 = |v: Vec<AtomicU64>| -> Vec<f64> {
+            v.into_iter()
+                .map(|a| f64::from_bits(a.into_inner()))
+                .collect()
+        };
+        let k = SparseColMat::new(self.symbolic.clone(), to_f64(kv));
+        let m = SparseColMat::new(self.symbolic.clone(), to_f64(mv));
+        Ok((k, m))
+    }
+
+    fn fill<S: Shape<N>, const N: usize>(
+        &self,
+        lambda: f64,
+        mu: f64,
+        rho: f64,
+        kv: &[AtomicU64],
+        mv: &[AtomicU64],
+    ) -> Result<(), FeError> {
+        for c in 0..self.n_colours() {
+            let elems = &self.colour_elems[self.colour_ptr[c]..self.colour_ptr[c + 1]];
+            elems.par_iter().with_min_len(64).try_for_each(|&e| {
+                let conn = &self.elements[e * N..(e + 1) * N];
+                let coords: [[f64; 3]; N] = std::array::from_fn(|i| self.nodes[conn[i]]);
+                let mut k: BlockMatrix<N> = [[[[0.0; 3]; 3]; N]; N];
+                let mut m = [[0.0; N]; N];
+                element_stiffness::<S, N>(&coords, lambda, mu, &self.rules.stiffness, e, &mut k)?;
+                element_mass::<S, N>(&coords, rho, &self.rules.mass, e, &mut m)?;
+                self.scatter::<N>(e, conn, &k, &m, kv, mv);
+                Ok::<(), FeError>(())
+            })?;
+        }
+        Ok(())
+    }
+
+    #[inline(always)]
+    fn scatter<const N: usize>(
+        &self,
+        e: usize,
+        conn: &[usize],
+        k: &BlockMatrix<N>,
+        m: &[[f64; N]; N],
+        kv: &[AtomicU64],
+        mv: &[AtomicU64],
+    ) {
+        // Race-free: no other element of this colour touches a column of these nodes.
+        #[inline(always)]
+        fn add(a: &AtomicU64, v: f64) {
+            a.store(
+                (f64::from_bits(a.load(Ordering::Relaxed)) + v).to_bits(),
+                Ordering::Relaxed,
+            );
+        }
+        let off = &self.pair_offset[e * N * N..(e + 1) * N * N];
+        let col_ptr = self.symbolic.col_ptr();
+        for b in 0..N {
+            let nb = conn[b];
+            for j in 0..3 {
+                let Some(col) = self.dofmap.free_dof(nb, j) else {
+                    continue;
+                };
+                let base = col_ptr[col];
+                for a in 0..N {
+                    let rank = self.comp_rank[conn[a]];
+                    let start = base + off[a * N + b] as usize;
+                    for i in 0..3 {
+                        if rank[i] == u8::MAX {
+                            continue;
+                        }
+                        let pos = start + rank[i] as usize;
+                        add(&kv[pos], k[a][b][i][j]);
+                        if i == j {
+                            add(&mv[pos], m[a][b]);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Assembles K (N/m) and M (kg) of `mesh` over the free DOFs of `dofmap` with the default
+/// rules: a one-off [`AssemblyPlan`] (build the plan yourself to reuse it).
+pub fn assemble(
+    mesh: &TetMesh,
+    material: &Material,
+    dofmap: &DofMap,
+) -> Result<(SparseColMat<usize, f64>, SparseColMat<usize, f64>), FeError> {
+    AssemblyPlan::new(mesh, dofmap)?.assemble(material)
+}
+
+/// Slow serial reference assembly (triplets → `SparseColMat::try_new_from_triplets`) with
+/// the default rules, for tests that check [`AssemblyPlan::assemble`]. Same pattern
+/// (the zero x–y couplings of M are kept as explicit entries), values equal up to the
+/// summation order.
+pub fn assemble_reference_triplets(
+    mesh: &TetMesh,
+    material: &Material,
+    dofmap: &DofMap,
+) -> Result<(SparseColMat<usize, f64>, SparseColMat<usize, f64>), FeError> {
+    fn run<S: Shape<N>, const N: usize>(
+        mesh: &TetMesh,
+        material: &Material,
+        dofmap: &DofMap,
+    ) -> Result<(SparseColMat<usize, f64>, SparseColMat<usize, f64>), FeError> {
+        let rules = ElementRules::default_for(mesh.order);
+        let (lambda, mu) = (material.lame_lambda(), material.shear_modulus());
+        let mut kt = Vec::new();
+        let mut mt = Vec::new();
+        for e in 0..mesh.n_elements() {
+            let x = mesh.element_coords::<N>(e);
+            let mut k: BlockMatrix<N> = [[[[0.0; 3]; 3]; N]; N];
+            let mut m = [[0.0; N]; N];
+            element_stiffness::<S, N>(&x, lambda, mu, &rules.stiffness, e, &mut k)?;
+            element_mass::<S, N>(&x, material.density, &rules.mass, e, &mut m)?;
+            let conn = mesh.element(e);
+            for a in 0..N {
+                for b in 0..N {
+                    for i in 0..3 {
+                        for j in 0..3 {
+                            if let (Some(r), Some(c)) =
+                                (dofmap.free_dof(conn[a], i), dofmap.free_dof(conn[b], j))
+                            {
+                                kt.push(Triplet::new(r, c, k[a][b][i][j]));
+                                mt.push(Triplet::new(r, c, if i == j { m[a][b] } else { 0.0 }));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let n = dofmap.n_free();
+        let err = |e: faer::sparse::CreationError| FeError::Sparse(format!("{e:?}"));
+        Ok((
+            SparseColMat::try_new_from_triplets(n, n, &kt).map_err(err)?,
+            SparseColMat::try_new_from_triplets(n, n, &mt).map_err(err)?,
+        ))
+    }
+    material.validate()?;
+    if dofmap.n_nodes() != mesh.n_nodes() {
+        return Err(FeError::DofMapMismatch {
+            dofmap_nodes: dofmap.n_nodes(),
+            mesh_nodes: mesh.n_nodes(),
+        });
+    }
+    match mesh.order {
+        ElementOrder::Tet4 => run::<Tet4, 4>(mesh, material, dofmap),
+        ElementOrder::Tet10 => run::<Tet10, 10>(mesh, material, dofmap),
+    }
+}
+
+/// Writes a sparse matrix in Matrix Market format, `coordinate real general`: every stored
+/// entry (both triangles), 1-based indices, values with 17 significant digits (round-trip
+/// exact); atomic write. `scipy.io.mmread` reads it.
+pub fn write_matrix_market(a: SparseColMatRef<'_, usize, f64>, path: &Path) -> Result<(), FeError> {
+    let nnz = a.symbolic().row_idx().len();
+    crate::io::write_atomic(path, |w| {
+        writeln!(w, "%%MatrixMarket matrix coordinate real general")?;
+        writeln!(w, "% written by modalflex {}", env!("CARGO_PKG_VERSION"))?;
+        writeln!(w, "{} {} {}", a.nrows(), a.ncols(), nnz)?;
+        for j in 0..a.ncols() {
+            for (i, v) in a.symbolic().row_idx_of_col(j).zip(a.val_of_col(j)) {
+                writeln!(w, "{} {} {:.16e}", i + 1, j + 1, v)?;
+            }
+        }
+        Ok(())
+    })?;
+    Ok(())
+}

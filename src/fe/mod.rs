@@ -37,6 +37,47 @@ pub enum FeError {
         /// The determinant found.
         det_j: f64,
     },
+    /// A node index given to a [`assembly::DofMap`] constructor does not exist.
+    #[error("node {node} does not exist: the mesh has {n_nodes} nodes")]
+    NodeOutOfRange {
+        /// Offending zero-based node index.
+        node: usize,
+        /// Number of nodes of the mesh.
+        n_nodes: usize,
+    },
+    /// A DOF component outside 0..3 (x, y, z) was given.
+    #[error("DOF component {component} of node {node} does not exist (0 = x, 1 = y, 2 = z)")]
+    ComponentOutOfRange {
+        /// Zero-based node index.
+        node: usize,
+        /// Offending component.
+        component: usize,
+    },
+    /// The DOF map was built for a different number of nodes than the mesh has.
+    #[error("the DOF map has {dofmap_nodes} nodes but the mesh has {mesh_nodes}")]
+    DofMapMismatch {
+        /// Nodes of the DOF map.
+        dofmap_nodes: usize,
+        /// Nodes of the mesh.
+        mesh_nodes: usize,
+    },
+    /// A node with free DOFs belongs to no element: its rows of K and M would be empty and K
+    /// singular.
+    #[error(
+        "node {node} belongs to no element but has free DOFs (K would be singular): remove the node from the mesh or fix it"
+    )]
+    OrphanNode {
+        /// Zero-based node index.
+        node: usize,
+    },
+    /// A vector has the wrong length for the DOF map.
+    #[error("vector length {got} does not match the DOF map (expected {expected})")]
+    LengthMismatch {
+        /// Expected length.
+        expected: usize,
+        /// Length given.
+        got: usize,
+    },
     /// A mesh-level error (e.g. an unknown node set given to `--fix`).
     #[error(transparent)]
     Mesh(#[from] crate::mesh::MeshError),
