@@ -10,7 +10,9 @@ use fe_common::*;
 use modalflex::fe::assembly::{
     AssemblyPlan, DofMap, assemble, assemble_reference_triplets, write_matrix_market,
 };
-use modalflex::fe::element::{ElementRules, Shape, Tet4, Tet10, gradients, mesh_volume};
+use modalflex::fe::element::{
+    ElementRules, Shape, Tet4, Tet10, element_mass, element_stiffness, gradients, mesh_volume,
+};
 use modalflex::fe::quadrature::TET_11_KEAST;
 use modalflex::fe::{FeError, Material};
 use modalflex::mesh::{ElementOrder, MeshError, TetMesh};
@@ -25,7 +27,10 @@ fn meshes() -> Vec<(&'static str, TetMesh)> {
     vec![
         ("tet4", cube(3, ElementOrder::Tet4, straight)),
         ("tet10", cube(2, ElementOrder::Tet10, straight)),
-        ("tet10-curved", cube(2, ElementOrder::Tet10, interior_curve(0.06))),
+        (
+            "tet10-curved",
+            cube(2, ElementOrder::Tet10, interior_curve(0.06)),
+        ),
         ("tet10-bulged", cube(2, ElementOrder::Tet10, bulge(0.04))),
     ]
 }
@@ -48,16 +53,29 @@ fn total_mass_is_rho_v_in_every_direction() {
             assert!((vv - 1.0).abs() < 1e-14, "{name}: vertex volume {vv}");
             assert!((v - 1.0).abs() < 1e-13, "{name}: ∫det J = {v}");
         } else {
-            assert!((v - 1.0).abs() > 1e-4, "bulged mesh changes the volume: {v}");
+            assert!(
+                (v - 1.0).abs() > 1e-4,
+                "bulged mesh changes the volume: {v}"
+            );
         }
         for c in 0..3 {
-            let ones: Vec<f64> = (0..dm.n_free()).map(|d| if comp_of(&dm, d) == c { 1.0 } else { 0.0 }).collect();
+            let ones: Vec<f64> = (0..dm.n_free())
+                .map(|d| if comp_of(&dm, d) == c { 1.0 } else { 0.0 })
+                .collect();
             let mu = spmv(&m, &ones);
             let total: f64 = mu.iter().zip(&ones).map(|(a, b)| a * b).sum();
             let want = mat.density * v;
-            assert!((total - want).abs() < 1e-12 * want, "{name} dir {c}: {total} vs {want}");
+            assert!(
+                (total - want).abs() < 1e-12 * want,
+                "{name} dir {c}: {total} vs {want}"
+            );
             // No coupling between directions.
-            let cross: f64 = mu.iter().enumerate().filter(|(d, _)| comp_of(&dm, *d) != c).map(|(_, x)| x.abs()).sum();
+            let cross: f64 = mu
+                .iter()
+                .enumerate()
+                .filter(|(d, _)| comp_of(&dm, *d) != c)
+                .map(|(_, x)| x.abs())
+                .sum();
             assert!(cross < 1e-14 * want, "{name}: mass couples directions");
         }
     }
@@ -95,7 +113,10 @@ fn free_k_has_exactly_six_zero_eigenvalues_and_clamped_k_is_positive_definite() 
     let mat = tissue();
     for (name, mesh) in [
         ("tet4", cube(2, ElementOrder::Tet4, straight)),
-        ("tet10-curved", cube(2, ElementOrder::Tet10, interior_curve(0.06))),
+        (
+            "tet10-curved",
+            cube(2, ElementOrder::Tet10, interior_curve(0.06)),
+        ),
     ] {
         let (k, m) = assemble(&mesh, &mat, &DofMap::all_free(mesh.n_nodes())).unwrap();
         let kd = k.to_dense();
@@ -109,7 +130,10 @@ fn free_k_has_exactly_six_zero_eigenvalues_and_clamped_k_is_positive_definite() 
 
         let dm = DofMap::fixing_sets(&mesh, &["x0"]).unwrap();
         let (kc, _) = assemble(&mesh, &mat, &dm).unwrap();
-        assert!(kc.to_dense().llt(Side::Lower).is_ok(), "{name}: clamped K not SPD");
+        assert!(
+            kc.to_dense().llt(Side::Lower).is_ok(),
+            "{name}: clamped K not SPD"
+        );
         // Teeth: the free K is not.
         assert!(kd.llt(Side::Lower).is_err());
     }
@@ -126,7 +150,10 @@ fn k_and_m_are_symmetric() {
             let big = a.val().iter().fold(0.0_f64, |x, v| x.max(v.abs()));
             for i in 0..d.nrows() {
                 for j in 0..i {
-                    assert!((d[(i, j)] - d[(j, i)]).abs() <= 1e-14 * big, "{name} ({i},{j})");
+                    assert!(
+                        (d[(i, j)] - d[(j, i)]).abs() <= 1e-14 * big,
+                        "{name} ({i},{j})"
+                    );
                 }
             }
         }
@@ -134,7 +161,11 @@ fn k_and_m_are_symmetric() {
 }
 
 /// Linear field u = A x + b.
-const A: [[f64; 3]; 3] = [[0.011, 0.004, -0.003], [0.002, -0.007, 0.005], [-0.006, 0.001, 0.009]];
+const A: [[f64; 3]; 3] = [
+    [0.011, 0.004, -0.003],
+    [0.002, -0.007, 0.005],
+    [-0.006, 0.001, 0.009],
+];
 const B: [f64; 3] = [0.3, -0.2, 0.1];
 
 fn linear(x: [f64; 3]) -> [f64; 3] {
@@ -152,7 +183,10 @@ fn check_strain_at_points<S: Shape<N>, const N: usize>(mesh: &TetMesh, name: &st
             for i in 0..3 {
                 for j in 0..3 {
                     let du: f64 = (0..N).map(|a| u[3 * conn[a] + i] * g[a][j]).sum();
-                    assert!((du - A[i][j]).abs() < 1e-13, "{name} e{e} q{q}: ∂u{i}/∂x{j} = {du}");
+                    assert!(
+                        (du - A[i][j]).abs() < 1e-13,
+                        "{name} e{e} q{q}: ∂u{i}/∂x{j} = {du}"
+                    );
                 }
             }
         }
@@ -163,14 +197,19 @@ fn check_strain_at_points<S: Shape<N>, const N: usize>(mesh: &TetMesh, name: &st
 fn patch_test_constant_strain_and_consistent_boundary_tractions() {
     let mat = tissue();
     let (lambda, mu) = (mat.lame_lambda(), mat.shear_modulus());
-    let eps: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| 0.5 * (A[i][j] + A[j][i])));
+    let eps: [[f64; 3]; 3] =
+        std::array::from_fn(|i| std::array::from_fn(|j| 0.5 * (A[i][j] + A[j][i])));
     let tr = eps[0][0] + eps[1][1] + eps[2][2];
-    let sigma: [[f64; 3]; 3] =
-        std::array::from_fn(|i| std::array::from_fn(|j| 2.0 * mu * eps[i][j] + if i == j { lambda * tr } else { 0.0 }));
+    let sigma: [[f64; 3]; 3] = std::array::from_fn(|i| {
+        std::array::from_fn(|j| 2.0 * mu * eps[i][j] + if i == j { lambda * tr } else { 0.0 })
+    });
     for (name, mesh) in [
         ("tet4", cube(3, ElementOrder::Tet4, straight)),
         ("tet10", cube(2, ElementOrder::Tet10, straight)),
-        ("tet10-curved", cube(2, ElementOrder::Tet10, interior_curve(0.06))),
+        (
+            "tet10-curved",
+            cube(2, ElementOrder::Tet10, interior_curve(0.06)),
+        ),
     ] {
         match mesh.order {
             ElementOrder::Tet4 => check_strain_at_points::<Tet4, 4>(&mesh, name),
@@ -203,18 +242,30 @@ fn patch_test_constant_strain_and_consistent_boundary_tractions() {
         let abs_u: Vec<f64> = nodal(&mesh, linear).iter().map(|v| v.abs()).collect();
         let scale = spmv(&abs_k, &abs_u).iter().fold(0.0_f64, |a, v| a.max(*v));
         let fmax = f.iter().fold(0.0_f64, |a, v| a.max(v.abs()));
-        assert!(fmax > 1e-6 * scale, "{name}: the field must load the boundary");
+        assert!(
+            fmax > 1e-6 * scale,
+            "{name}: the field must load the boundary"
+        );
         for (d, (&got, &w)) in f.iter().zip(&want).enumerate() {
-            assert!((got - w).abs() < 1e-13 * scale, "{name} dof {d}: K u = {got}, traction {w}");
+            assert!(
+                (got - w).abs() < 1e-13 * scale,
+                "{name} dof {d}: K u = {got}, traction {w}"
+            );
         }
         for &n in mesh.node_set("interior").unwrap() {
             for i in 0..3 {
-                assert!(f[3 * n + i].abs() < 1e-13 * scale, "{name}: interior node {n} force");
+                assert!(
+                    f[3 * n + i].abs() < 1e-13 * scale,
+                    "{name}: interior node {n} force"
+                );
             }
         }
         for i in 0..3 {
             let s: f64 = (0..mesh.n_nodes()).map(|n| f[3 * n + i]).sum();
-            assert!(s.abs() < 1e-13 * scale * (mesh.n_nodes() as f64).sqrt(), "{name}: Σf_{i} = {s}");
+            assert!(
+                s.abs() < 1e-13 * scale * (mesh.n_nodes() as f64).sqrt(),
+                "{name}: Σf_{i} = {s}"
+            );
         }
     }
 }
@@ -224,13 +275,25 @@ fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 }
 
 fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 fn assert_same(name: &str, a: &SparseColMat<usize, f64>, b: &SparseColMat<usize, f64>) {
     assert_eq!(a.nrows(), b.nrows(), "{name}");
-    assert_eq!(a.symbolic().col_ptr(), b.symbolic().col_ptr(), "{name}: col_ptr");
-    assert_eq!(a.symbolic().row_idx(), b.symbolic().row_idx(), "{name}: row_idx");
+    assert_eq!(
+        a.symbolic().col_ptr(),
+        b.symbolic().col_ptr(),
+        "{name}: col_ptr"
+    );
+    assert_eq!(
+        a.symbolic().row_idx(),
+        b.symbolic().row_idx(),
+        "{name}: row_idx"
+    );
     let big = a.val().iter().fold(0.0_f64, |x, v| x.max(v.abs()));
     for (p, (x, y)) in a.val().iter().zip(b.val()).enumerate() {
         assert!((x - y).abs() <= 1e-14 * big, "{name} entry {p}: {x} vs {y}");
@@ -254,7 +317,12 @@ fn parallel_assembly_equals_serial_triplets_with_and_without_fixed_nodes() {
     }
     // Component-level fixing (z of the x0 face only) through the same path.
     let mesh = cube(2, ElementOrder::Tet10, interior_curve(0.05));
-    let dofs: Vec<(usize, usize)> = mesh.node_set("x0").unwrap().iter().map(|&n| (n, 2)).collect();
+    let dofs: Vec<(usize, usize)> = mesh
+        .node_set("x0")
+        .unwrap()
+        .iter()
+        .map(|&n| (n, 2))
+        .collect();
     let dm = DofMap::fixing_dofs(mesh.n_nodes(), &dofs).unwrap();
     let (k, m) = assemble(&mesh, &mat, &dm).unwrap();
     let (kr, mr) = assemble_reference_triplets(&mesh, &mat, &dm).unwrap();
@@ -270,15 +338,30 @@ fn assembly_is_bitwise_deterministic_across_thread_counts_and_plan_reuse_scales(
     assert!(plan.n_colours() > 1);
     let mat = tissue();
     let run = |threads: usize| {
-        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(|| plan.assemble(&mat).unwrap())
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| plan.assemble(&mat).unwrap())
     };
     let (k1, m1) = run(1);
     let (k2, m2) = run(2);
     let (k4, m4) = run(4);
-    assert!(k1.val() == k2.val() && k1.val() == k4.val(), "K differs between thread counts");
-    assert!(m1.val() == m2.val() && m1.val() == m4.val(), "M differs between thread counts");
+    assert!(
+        k1.val() == k2.val() && k1.val() == k4.val(),
+        "K differs between thread counts"
+    );
+    assert!(
+        m1.val() == m2.val() && m1.val() == m4.val(),
+        "M differs between thread counts"
+    );
     // Reuse: doubling E doubles K and leaves M; doubling ρ doubles M.
-    let mat2 = Material::new(2.0 * mat.youngs_modulus, mat.poisson_ratio, 2.0 * mat.density).unwrap();
+    let mat2 = Material::new(
+        2.0 * mat.youngs_modulus,
+        mat.poisson_ratio,
+        2.0 * mat.density,
+    )
+    .unwrap();
     let (k2e, m2r) = plan.assemble(&mat2).unwrap();
     for (a, b) in k1.val().iter().zip(k2e.val()) {
         assert!((2.0 * a - b).abs() <= 1e-15 * b.abs().max(1e-300) * 4.0 + 1e-300);
@@ -319,26 +402,42 @@ fn dofmap_numbering_inverse_and_fixed_sets() {
     let back = dm.to_full(&free).unwrap();
     for n in 0..mesh.n_nodes() {
         for c in 0..3 {
-            let want = if x0.contains(&n) { 0.0 } else { full[3 * n + c] };
+            let want = if x0.contains(&n) {
+                0.0
+            } else {
+                full[3 * n + c]
+            };
             assert_eq!(back[3 * n + c], want);
         }
     }
-    assert!(matches!(dm.to_free(&full[1..]), Err(FeError::LengthMismatch { .. })));
+    assert!(matches!(
+        dm.to_free(&full[1..]),
+        Err(FeError::LengthMismatch { .. })
+    ));
     // Unknown set: the mesh's error, listing what exists.
     let err = DofMap::fixing_sets(&mesh, &["x0", "bore"]).unwrap_err();
     match &err {
         FeError::Mesh(MeshError::UnknownSet { name, available }) => {
             assert_eq!(name, "bore");
-            assert!(available.contains("x0") && available.contains("boundary"), "{available}");
+            assert!(
+                available.contains("x0") && available.contains("boundary"),
+                "{available}"
+            );
         }
         e => panic!("unexpected {e}"),
     }
     assert!(err.to_string().contains("bore"));
     assert!(matches!(
         DofMap::fixing_nodes(3, &[5]),
-        Err(FeError::NodeOutOfRange { node: 5, n_nodes: 3 })
+        Err(FeError::NodeOutOfRange {
+            node: 5,
+            n_nodes: 3
+        })
     ));
-    assert!(matches!(DofMap::fixing_dofs(3, &[(1, 3)]), Err(FeError::ComponentOutOfRange { .. })));
+    assert!(matches!(
+        DofMap::fixing_dofs(3, &[(1, 3)]),
+        Err(FeError::ComponentOutOfRange { .. })
+    ));
     // DOF table CSV.
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("dofs.csv");
@@ -359,15 +458,69 @@ fn bad_inputs_give_named_errors() {
     let good = tissue();
     let plan = AssemblyPlan::new(&mesh, &dm).unwrap();
     let cases = [
-        (Material { youngs_modulus: 0.0, ..good }, "youngs"),
-        (Material { youngs_modulus: -1.0, ..good }, "youngs"),
-        (Material { youngs_modulus: f64::NAN, ..good }, "youngs"),
-        (Material { density: 0.0, ..good }, "density"),
-        (Material { density: f64::NAN, ..good }, "density"),
-        (Material { poisson_ratio: 0.5, ..good }, "poisson"),
-        (Material { poisson_ratio: 0.7, ..good }, "poisson"),
-        (Material { poisson_ratio: f64::NAN, ..good }, "poisson"),
-        (Material { poisson_ratio: -1.0, ..good }, "poisson"),
+        (
+            Material {
+                youngs_modulus: 0.0,
+                ..good
+            },
+            "youngs",
+        ),
+        (
+            Material {
+                youngs_modulus: -1.0,
+                ..good
+            },
+            "youngs",
+        ),
+        (
+            Material {
+                youngs_modulus: f64::NAN,
+                ..good
+            },
+            "youngs",
+        ),
+        (
+            Material {
+                density: 0.0,
+                ..good
+            },
+            "density",
+        ),
+        (
+            Material {
+                density: f64::NAN,
+                ..good
+            },
+            "density",
+        ),
+        (
+            Material {
+                poisson_ratio: 0.5,
+                ..good
+            },
+            "poisson",
+        ),
+        (
+            Material {
+                poisson_ratio: 0.7,
+                ..good
+            },
+            "poisson",
+        ),
+        (
+            Material {
+                poisson_ratio: f64::NAN,
+                ..good
+            },
+            "poisson",
+        ),
+        (
+            Material {
+                poisson_ratio: -1.0,
+                ..good
+            },
+            "poisson",
+        ),
     ];
     for (mat, want) in cases {
         match plan.assemble(&mat) {
@@ -380,12 +533,19 @@ fn bad_inputs_give_named_errors() {
     let c = &mut mesh.elements[5 * 4..5 * 4 + 4];
     c.swap(0, 1);
     match AssemblyPlan::new(&mesh, &dm) {
-        Err(FeError::BadJacobian { element: 5, det_j, .. }) => assert!(det_j < 0.0),
+        Err(FeError::BadJacobian {
+            element: 5, det_j, ..
+        }) => assert!(det_j < 0.0),
         other => panic!("{:?}", other.map(|_| ())),
     }
     // Curved-inverted Tet10: three disjoint straight elements, the midside node of edge 01 of
     // element 2 pulled across it.
-    let t = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let t = [
+        [0.0, 0.0, 0.0],
+        [1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [0.0, 0.0, 1.0],
+    ];
     let mut nodes = Vec::new();
     let mut elements = Vec::new();
     for e in 0..3 {
@@ -395,7 +555,8 @@ fn bad_inputs_give_named_errors() {
             nodes.push([v[0] + off[0], v[1], v[2]]);
         }
         for [p, q] in modalflex::mesh::TET10_EDGES {
-            let m: [f64; 3] = std::array::from_fn(|d| 0.5 * (nodes[base + p][d] + nodes[base + q][d]));
+            let m: [f64; 3] =
+                std::array::from_fn(|d| 0.5 * (nodes[base + p][d] + nodes[base + q][d]));
             nodes.push(m);
         }
         elements.extend(base..base + 10);
@@ -407,19 +568,36 @@ fn bad_inputs_give_named_errors() {
         assert!(m10.vertex_volume(e) > 0.0);
     }
     let err = AssemblyPlan::new(&m10, &DofMap::all_free(m10.n_nodes())).unwrap_err();
-    assert!(matches!(err, FeError::BadJacobian { element: 2, .. }), "{err}");
+    assert!(
+        matches!(err, FeError::BadJacobian { element: 2, .. }),
+        "{err}"
+    );
     assert!(mesh_volume(&m10).is_err());
     // DOF map of the wrong size.
     let err = AssemblyPlan::new(&m10, &DofMap::all_free(3)).unwrap_err();
-    assert!(matches!(err, FeError::DofMapMismatch { dofmap_nodes: 3, mesh_nodes: 30 }), "{err}");
+    assert!(
+        matches!(
+            err,
+            FeError::DofMapMismatch {
+                dofmap_nodes: 3,
+                mesh_nodes: 30
+            }
+        ),
+        "{err}"
+    );
     // A free node in no element.
     let mut m4 = cube(1, ElementOrder::Tet4, straight);
     m4.nodes.push([5.0, 5.0, 5.0]);
     let orphan = m4.n_nodes() - 1;
     let err = AssemblyPlan::new(&m4, &DofMap::all_free(m4.n_nodes())).unwrap_err();
-    assert!(matches!(err, FeError::OrphanNode { node } if node == orphan), "{err}");
+    assert!(
+        matches!(err, FeError::OrphanNode { node } if node == orphan),
+        "{err}"
+    );
     // …fine once it is fixed.
-    assert!(AssemblyPlan::new(&m4, &DofMap::fixing_nodes(m4.n_nodes(), &[orphan]).unwrap()).is_ok());
+    assert!(
+        AssemblyPlan::new(&m4, &DofMap::fixing_nodes(m4.n_nodes(), &[orphan]).unwrap()).is_ok()
+    );
 }
 
 #[test]
@@ -432,9 +610,19 @@ fn matrix_market_round_trip() {
         let p = dir.path().join(format!("{tag}.mtx"));
         write_matrix_market(a.as_ref(), &p).unwrap();
         let text = std::fs::read_to_string(&p).unwrap();
-        let mut lines = text.lines().filter(|l| !l.starts_with('%') || l.starts_with("%%"));
-        assert_eq!(lines.next().unwrap(), "%%MatrixMarket matrix coordinate real general");
-        let dims: Vec<usize> = lines.next().unwrap().split_whitespace().map(|s| s.parse().unwrap()).collect();
+        let mut lines = text
+            .lines()
+            .filter(|l| !l.starts_with('%') || l.starts_with("%%"));
+        assert_eq!(
+            lines.next().unwrap(),
+            "%%MatrixMarket matrix coordinate real general"
+        );
+        let dims: Vec<usize> = lines
+            .next()
+            .unwrap()
+            .split_whitespace()
+            .map(|s| s.parse().unwrap())
+            .collect();
         assert_eq!(dims, vec![a.nrows(), a.ncols(), a.val().len()]);
         let mut trips = Vec::new();
         for l in lines {
@@ -442,10 +630,15 @@ fn matrix_market_round_trip() {
             assert_eq!(f.len(), 3, "{l}");
             let (i, j): (usize, usize) = (f[0].parse().unwrap(), f[1].parse().unwrap());
             assert!(i >= 1 && j >= 1, "1-based");
-            trips.push(faer::sparse::Triplet::new(i - 1, j - 1, f[2].parse::<f64>().unwrap()));
+            trips.push(faer::sparse::Triplet::new(
+                i - 1,
+                j - 1,
+                f[2].parse::<f64>().unwrap(),
+            ));
         }
         assert_eq!(trips.len(), a.val().len());
-        let b = SparseColMat::<usize, f64>::try_new_from_triplets(a.nrows(), a.ncols(), &trips).unwrap();
+        let b = SparseColMat::<usize, f64>::try_new_from_triplets(a.nrows(), a.ncols(), &trips)
+            .unwrap();
         assert_eq!(a.symbolic().row_idx(), b.symbolic().row_idx());
         assert!(a.val() == b.val(), "{tag}: values must round-trip exactly");
     }
@@ -458,12 +651,26 @@ fn keast_rule_gives_nearly_the_same_matrices_on_curved_tet10() {
     for (curve, exact) in [(0.0, true), (0.06, false)] {
         let mesh = cube(2, ElementOrder::Tet10, interior_curve(curve));
         let dm = DofMap::all_free(mesh.n_nodes());
-        let keast = ElementRules { stiffness: TET_11_KEAST, mass: TET_11_KEAST };
-        let (k14, m14) = AssemblyPlan::new(&mesh, &dm).unwrap().assemble(&mat).unwrap();
-        let (k11, m11) = AssemblyPlan::with_rules(&mesh, &dm, keast).unwrap().assemble(&mat).unwrap();
+        let keast = ElementRules {
+            stiffness: TET_11_KEAST,
+            mass: TET_11_KEAST,
+        };
+        let (k14, m14) = AssemblyPlan::new(&mesh, &dm)
+            .unwrap()
+            .assemble(&mat)
+            .unwrap();
+        let (k11, m11) = AssemblyPlan::with_rules(&mesh, &dm, keast)
+            .unwrap()
+            .assemble(&mat)
+            .unwrap();
         for (a, b) in [(&k14, &k11), (&m14, &m11)] {
             let big = a.val().iter().fold(0.0_f64, |x, v| x.max(v.abs()));
-            let diff = a.val().iter().zip(b.val()).fold(0.0_f64, |x, (p, q)| x.max((p - q).abs())) / big;
+            let diff = a
+                .val()
+                .iter()
+                .zip(b.val())
+                .fold(0.0_f64, |x, (p, q)| x.max((p - q).abs()))
+                / big;
             if exact {
                 assert!(diff < 1e-13, "straight: {diff:e}");
             } else {
@@ -494,6 +701,37 @@ fn assembly_speed() {
         let _ = assemble_reference_triplets(&mesh, &mat, &dm).unwrap();
         let t_ref = t3.elapsed().as_secs_f64();
         let ne = mesh.n_elements();
+        // Element kernels alone, serial, for comparison.
+        let t4 = std::time::Instant::now();
+        let rules = ElementRules::default_for(order);
+        let mut sink = 0.0;
+        for e in 0..ne {
+            match order {
+                ElementOrder::Tet4 => {
+                    let x = mesh.element_coords::<4>(e);
+                    let mut kk = [[[[0.0; 3]; 3]; 4]; 4];
+                    let mut mm = [[0.0; 4]; 4];
+                    element_stiffness::<Tet4, 4>(&x, 1.0, 1.0, &rules.stiffness, e, &mut kk)
+                        .unwrap();
+                    element_mass::<Tet4, 4>(&x, 1.0, &rules.mass, e, &mut mm).unwrap();
+                    sink += kk[1][2][0][1] + mm[0][3];
+                }
+                ElementOrder::Tet10 => {
+                    let x = mesh.element_coords::<10>(e);
+                    let mut kk = [[[[0.0; 3]; 3]; 10]; 10];
+                    let mut mm = [[0.0; 10]; 10];
+                    element_stiffness::<Tet10, 10>(&x, 1.0, 1.0, &rules.stiffness, e, &mut kk)
+                        .unwrap();
+                    element_mass::<Tet10, 10>(&x, 1.0, &rules.mass, e, &mut mm).unwrap();
+                    sink += kk[1][2][0][1] + mm[0][3];
+                }
+            }
+        }
+        let t_kern = t4.elapsed().as_secs_f64();
+        println!(
+            "{order:?}: element kernels alone (serial, K+M): {t_kern:.3} s ({:.0} elements/s) [{sink:.3e}]",
+            ne as f64 / t_kern
+        );
         println!(
             "{order:?}: {ne} elements, {} DOFs, nnz {}, {} colours, threads {}: plan {t_plan:.3} s, \
              assemble K+M {t_asm:.3} s / {t_asm2:.3} s ({:.0} elements/s), serial triplets {t_ref:.3} s",

@@ -24,7 +24,11 @@ fn tet10_nodes(v: [[f64; 3]; 4], curve: impl Fn([f64; 3]) -> [f64; 3]) -> [[f64;
     let mut x = [[0.0; 3]; 10];
     x[..4].copy_from_slice(&v);
     for (k, &[p, q]) in TET10_EDGES.iter().enumerate() {
-        let m = [0.5 * (v[p][0] + v[q][0]), 0.5 * (v[p][1] + v[q][1]), 0.5 * (v[p][2] + v[q][2])];
+        let m = [
+            0.5 * (v[p][0] + v[q][0]),
+            0.5 * (v[p][1] + v[q][1]),
+            0.5 * (v[p][2] + v[q][2]),
+        ];
         let d = curve(m);
         x[4 + k] = [m[0] + d[0], m[1] + d[1], m[2] + d[2]];
     }
@@ -32,7 +36,11 @@ fn tet10_nodes(v: [[f64; 3]; 4], curve: impl Fn([f64; 3]) -> [f64; 3]) -> [[f64;
 }
 
 fn curved(x: [f64; 3]) -> [f64; 3] {
-    [0.06 * (3.0 * x[1]).sin(), -0.05 * (2.0 * x[2]).cos(), 0.04 * (x[0] * x[1] * 5.0).sin()]
+    [
+        0.06 * (3.0 * x[1]).sin(),
+        -0.05 * (2.0 * x[2]).cos(),
+        0.04 * (x[0] * x[1] * 5.0).sin(),
+    ]
 }
 
 /// Inverse of a 4×4 matrix by Gauss–Jordan with partial pivoting.
@@ -42,7 +50,9 @@ fn inv4(mut a: [[f64; 4]; 4]) -> [[f64; 4]; 4] {
         row[i] = 1.0;
     }
     for c in 0..4 {
-        let p = (c..4).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs())).unwrap();
+        let p = (c..4)
+            .max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))
+            .unwrap();
         a.swap(c, p);
         b.swap(c, p);
         let d = a[c][c];
@@ -131,13 +141,29 @@ fn tet4_stiffness_equals_textbook_v_bt_d_b() {
     let ci = inv4(c);
     let g: Vec<[f64; 3]> = (0..4).map(|a| [ci[1][a], ci[2][a], ci[3][a]]).collect();
     let mut kd = vec![vec![0.0; 12]; 12];
-    add_btdb(&mut kd, &g, &d_matrix(mat.youngs_modulus, mat.poisson_ratio), v);
+    add_btdb(
+        &mut kd,
+        &g,
+        &d_matrix(mat.youngs_modulus, mat.poisson_ratio),
+        v,
+    );
     for rule in [TET_1, TET_4, TET_14] {
         let mut k: BlockMatrix<4> = [[[[0.0; 3]; 3]; 4]; 4];
-        element_stiffness::<Tet4, 4>(&VERTS, mat.lame_lambda(), mat.shear_modulus(), &rule, 0, &mut k)
-            .unwrap();
+        element_stiffness::<Tet4, 4>(
+            &VERTS,
+            mat.lame_lambda(),
+            mat.shear_modulus(),
+            &rule,
+            0,
+            &mut k,
+        )
+        .unwrap();
         let (diff, big) = max_block_diff(&k, &kd);
-        assert!(diff < 1e-13 * big, "{}: diff {diff:e} of {big:e}", rule.name);
+        assert!(
+            diff < 1e-13 * big,
+            "{}: diff {diff:e} of {big:e}",
+            rule.name
+        );
     }
 }
 
@@ -153,8 +179,15 @@ fn tet10_stiffness_equals_bt_d_b_pointwise_form_curved() {
         add_btdb(&mut kd, &g, &d, w * det);
     }
     let mut k: BlockMatrix<10> = [[[[0.0; 3]; 3]; 10]; 10];
-    element_stiffness::<Tet10, 10>(&x, mat.lame_lambda(), mat.shear_modulus(), &TET_14, 0, &mut k)
-        .unwrap();
+    element_stiffness::<Tet10, 10>(
+        &x,
+        mat.lame_lambda(),
+        mat.shear_modulus(),
+        &TET_14,
+        0,
+        &mut k,
+    )
+    .unwrap();
     let (diff, big) = max_block_diff(&k, &kd);
     assert!(diff < 1e-12 * big, "diff {diff:e} of {big:e}");
 }
@@ -166,11 +199,25 @@ fn straight_tet10_stiffness_is_exact_with_every_rule_of_degree_2() {
     let x = tet10_nodes(VERTS, |_| [0.0; 3]);
     let mut k4: BlockMatrix<10> = [[[[0.0; 3]; 3]; 10]; 10];
     let mut k = k4;
-    element_stiffness::<Tet10, 10>(&x, mat.lame_lambda(), mat.shear_modulus(), &TET_4, 0, &mut k4)
-        .unwrap();
+    element_stiffness::<Tet10, 10>(
+        &x,
+        mat.lame_lambda(),
+        mat.shear_modulus(),
+        &TET_4,
+        0,
+        &mut k4,
+    )
+    .unwrap();
     for rule in [TET_11_KEAST, TET_14] {
-        element_stiffness::<Tet10, 10>(&x, mat.lame_lambda(), mat.shear_modulus(), &rule, 0, &mut k)
-            .unwrap();
+        element_stiffness::<Tet10, 10>(
+            &x,
+            mat.lame_lambda(),
+            mat.shear_modulus(),
+            &rule,
+            0,
+            &mut k,
+        )
+        .unwrap();
         let flat4: Vec<Vec<f64>> = (0..30)
             .map(|r| (0..30).map(|c| k4[r / 3][c / 3][r % 3][c % 3]).collect())
             .collect();
@@ -178,10 +225,18 @@ fn straight_tet10_stiffness_is_exact_with_every_rule_of_degree_2() {
         assert!(diff < 1e-12 * big, "{}: {diff:e}", rule.name);
     }
     // …and the 1-point rule is not exact (the test has teeth).
-    element_stiffness::<Tet10, 10>(&x, mat.lame_lambda(), mat.shear_modulus(), &TET_1, 0, &mut k)
-        .unwrap();
-    let flat4: Vec<Vec<f64>> =
-        (0..30).map(|r| (0..30).map(|c| k4[r / 3][c / 3][r % 3][c % 3]).collect()).collect();
+    element_stiffness::<Tet10, 10>(
+        &x,
+        mat.lame_lambda(),
+        mat.shear_modulus(),
+        &TET_1,
+        0,
+        &mut k,
+    )
+    .unwrap();
+    let flat4: Vec<Vec<f64>> = (0..30)
+        .map(|r| (0..30).map(|c| k4[r / 3][c / 3][r % 3][c % 3]).collect())
+        .collect();
     let (diff, big) = max_block_diff(&k, &flat4);
     assert!(diff > 1e-3 * big);
 }
@@ -262,9 +317,27 @@ fn straight_tet10_mass_equals_closed_form() {
     for (a, row) in exact.iter_mut().enumerate() {
         for (b, e) in row.iter_mut().enumerate() {
             let c = match (a < 4, b < 4) {
-                (true, true) => if a == b { 6.0 } else { 1.0 },
-                (true, false) => if edge(b).contains(&a) { -4.0 } else { -6.0 },
-                (false, true) => if edge(a).contains(&b) { -4.0 } else { -6.0 },
+                (true, true) => {
+                    if a == b {
+                        6.0
+                    } else {
+                        1.0
+                    }
+                }
+                (true, false) => {
+                    if edge(b).contains(&a) {
+                        -4.0
+                    } else {
+                        -6.0
+                    }
+                }
+                (false, true) => {
+                    if edge(a).contains(&b) {
+                        -4.0
+                    } else {
+                        -6.0
+                    }
+                }
                 (false, false) => {
                     if a == b {
                         32.0
@@ -285,7 +358,13 @@ fn straight_tet10_mass_equals_closed_form() {
         for a in 0..10 {
             for b in 0..10 {
                 let tol = 1e-13 * rho * v;
-                assert!((m[a][b] - exact[a][b]).abs() < tol, "{} ({a},{b}): {} vs {}", rule.name, m[a][b], exact[a][b]);
+                assert!(
+                    (m[a][b] - exact[a][b]).abs() < tol,
+                    "{} ({a},{b}): {} vs {}",
+                    rule.name,
+                    m[a][b],
+                    exact[a][b]
+                );
                 assert!((dm[a][b] - exact[a][b]).abs() < tol, "duffy ({a},{b})");
             }
         }
@@ -335,20 +414,35 @@ fn curved_tet10_mass_close_to_high_order_reference_and_volume_exact() {
     let x = tet10_nodes(VERTS, curved);
     let v14 = element_volume::<Tet10, 10>(&x, &TET_14, 0).unwrap();
     let vref = duffy(8, |p| {
-        modalflex::fe::element::det3(&modalflex::fe::element::jacobian(&x, &Tet10::ref_gradients(p)))
+        modalflex::fe::element::det3(&modalflex::fe::element::jacobian(
+            &x,
+            &Tet10::ref_gradients(p),
+        ))
     });
     assert!((v14 - vref).abs() < 1e-14 * vref, "{v14} vs {vref}");
     let straight = tet_volume(VERTS[0], VERTS[1], VERTS[2], VERTS[3]);
-    assert!((v14 - straight).abs() > 1e-4 * straight, "the element is really curved");
+    assert!(
+        (v14 - straight).abs() > 1e-4 * straight,
+        "the element is really curved"
+    );
     let mut m = [[0.0; 10]; 10];
     element_mass::<Tet10, 10>(&x, rho, &TET_14, 0, &mut m).unwrap();
     let total: f64 = m.iter().flatten().sum();
-    assert!((total - rho * v14).abs() < 1e-13 * rho * v14, "Σ M = ρV (pointwise exact)");
+    assert!(
+        (total - rho * v14).abs() < 1e-13 * rho * v14,
+        "Σ M = ρV (pointwise exact)"
+    );
     let e1 = curved_mass_error(1.0);
     let e2 = curved_mass_error(0.5);
     assert!(e1 < 2e-3, "14-point vs reference on a curved Tet10: {e1:e}");
-    assert!(e1 > 1e-8, "not exact on curved elements (else the reference is suspicious)");
-    assert!(e2 < e1 / 3.0, "error should shrink ~quadratically with curvature: {e1:e} -> {e2:e}");
+    assert!(
+        e1 > 1e-8,
+        "not exact on curved elements (else the reference is suspicious)"
+    );
+    assert!(
+        e2 < e1 / 3.0,
+        "error should shrink ~quadratically with curvature: {e1:e} -> {e2:e}"
+    );
 }
 
 #[test]
@@ -357,14 +451,20 @@ fn inverted_tet4_and_curved_inverted_tet10_report_bad_jacobian() {
     inv.swap(0, 1);
     let mut k4: BlockMatrix<4> = [[[[0.0; 3]; 3]; 4]; 4];
     let e = element_stiffness::<Tet4, 4>(&inv, 1.0, 1.0, &TET_1, 42, &mut k4).unwrap_err();
-    assert!(matches!(e, FeError::BadJacobian { element: 42, point: 0, det_j } if det_j < 0.0), "{e}");
+    assert!(
+        matches!(e, FeError::BadJacobian { element: 42, point: 0, det_j } if det_j < 0.0),
+        "{e}"
+    );
     // A Tet10 whose vertices are fine but whose midside node (edge 01) is pulled across the
     // element: the Jacobian turns negative inside.
     let mut x = tet10_nodes(VERTS, |_| [0.0; 3]);
     x[4] = [x[4][0] + 0.1, x[4][1] + 1.2, x[4][2] + 0.9];
     assert!(tet_volume(x[0], x[1], x[2], x[3]) > 0.0);
     let e = element_volume::<Tet10, 10>(&x, &TET_14, 7).unwrap_err();
-    assert!(matches!(e, FeError::BadJacobian { element: 7, det_j, .. } if det_j <= 0.0), "{e}");
+    assert!(
+        matches!(e, FeError::BadJacobian { element: 7, det_j, .. } if det_j <= 0.0),
+        "{e}"
+    );
     let msg = e.to_string();
     assert!(msg.contains("element 7"), "{msg}");
     let mut m = [[0.0; 10]; 10];
@@ -379,6 +479,10 @@ fn all_rules_integrate_volume_of_straight_elements() {
     for rule in rules {
         let v4 = element_volume::<Tet4, 4>(&VERTS, &rule, 0).unwrap();
         let v10 = element_volume::<Tet10, 10>(&x, &rule, 0).unwrap();
-        assert!((v4 - v).abs() < 1e-15 && (v10 - v).abs() < 1e-14, "{}", rule.name);
+        assert!(
+            (v4 - v).abs() < 1e-15 && (v10 - v).abs() < 1e-14,
+            "{}",
+            rule.name
+        );
     }
 }

@@ -15,8 +15,7 @@
 //!   never contention, and relaxed load/store compile to plain moves.
 
 use super::element::{
-    BlockMatrix, ElementRules, Shape, Tet4, Tet10, element_mass, element_stiffness,
-    element_volume,
+    BlockMatrix, ElementRules, Shape, Tet4, Tet10, element_mass, element_stiffness, element_volume,
 };
 use super::{FeError, Material};
 use crate::mesh::{ElementOrder, TetMesh};
@@ -234,8 +233,7 @@ impl AssemblyPlan {
                         element_volume::<Tet4, 4>(&mesh.element_coords::<4>(e), rule, e).err()
                     }
                     ElementOrder::Tet10 => {
-                        element_volume::<Tet10, 10>(&mesh.element_coords::<10>(e), rule, e)
-                            .err()
+                        element_volume::<Tet10, 10>(&mesh.element_coords::<10>(e), rule, e).err()
                     }
                 })
         });
@@ -362,7 +360,9 @@ impl AssemblyPlan {
                     }
                 }
             }
-            let c = (0..n_colours).find(|&c| stamp[c] != e + 1).unwrap_or(n_colours);
+            let c = (0..n_colours)
+                .find(|&c| stamp[c] != e + 1)
+                .unwrap_or(n_colours);
             if c == n_colours {
                 n_colours += 1;
                 stamp.push(0);

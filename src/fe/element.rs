@@ -121,7 +121,8 @@ pub fn jacobian<const N: usize>(coords: &[[f64; 3]; N], dn: &[[f64; 3]; N]) -> [
 /// Determinant of a 3 × 3 matrix.
 #[inline(always)]
 pub fn det3(m: &[[f64; 3]; 3]) -> f64 {
-    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+    m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+        - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
         + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
 }
 
@@ -352,7 +353,12 @@ mod tests {
     const XI: [f64; 3] = [0.21, 0.13, 0.37];
 
     fn ref_nodes10() -> [[f64; 3]; 10] {
-        let v = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+        let v = [
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 1.0],
+        ];
         let mut x = [[0.0; 3]; 10];
         x[..4].copy_from_slice(&v);
         for (k, &[p, q]) in TET10_EDGES.iter().enumerate() {
@@ -394,7 +400,11 @@ mod tests {
             let (np, nm) = (Tet10::values(p), Tet10::values(m));
             for a in 0..10 {
                 let fd = (np[a] - nm[a]) / (2.0 * h);
-                assert!((fd - g[a][d]).abs() < 1e-8, "node {a} dir {d}: {fd} vs {}", g[a][d]);
+                assert!(
+                    (fd - g[a][d]).abs() < 1e-8,
+                    "node {a} dir {d}: {fd} vs {}",
+                    g[a][d]
+                );
             }
         }
     }

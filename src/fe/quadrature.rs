@@ -160,8 +160,8 @@ const W14_W2: f64 = 0.012_248_840_519_393_658;
 const W14_W3: f64 = 0.007_091_003_462_846_912;
 static P14: [[f64; 3]; 14] = concat::<14>(&[&orbit4(W14_A1), &orbit4(W14_A2), &orbit6(W14_B)]);
 static W14: [f64; 14] = [
-    W14_W1, W14_W1, W14_W1, W14_W1, W14_W2, W14_W2, W14_W2, W14_W2, W14_W3, W14_W3, W14_W3,
-    W14_W3, W14_W3, W14_W3,
+    W14_W1, W14_W1, W14_W1, W14_W1, W14_W2, W14_W2, W14_W2, W14_W2, W14_W3, W14_W3, W14_W3, W14_W3,
+    W14_W3, W14_W3,
 ];
 
 /// Positive 14-point rule, degree 5 (Walkington 2000). The default for Tet10 stiffness and
@@ -196,7 +196,8 @@ mod tests {
         for a in 0..=d {
             for b in 0..=d - a {
                 let c = d - a - b;
-                let q = rule.integrate(|p| p[0].powi(a as i32) * p[1].powi(b as i32) * p[2].powi(c as i32));
+                let q = rule
+                    .integrate(|p| p[0].powi(a as i32) * p[1].powi(b as i32) * p[2].powi(c as i32));
                 let e = exact(a, b, c);
                 worst = worst.max(((q - e) / e).abs());
             }
@@ -209,14 +210,23 @@ mod tests {
         for rule in ALL_RULES {
             assert_eq!(rule.points.len(), rule.weights.len(), "{}", rule.name);
             let wsum: f64 = rule.weights.iter().sum();
-            assert!((wsum - 1.0 / 6.0).abs() < 1e-15, "{}: weight sum {wsum}", rule.name);
+            assert!(
+                (wsum - 1.0 / 6.0).abs() < 1e-15,
+                "{}: weight sum {wsum}",
+                rule.name
+            );
             for d in 0..=rule.degree as u32 {
                 let e = max_err_of_degree(&rule, d);
                 assert!(e < 1e-13, "{} degree {d}: relative error {e:e}", rule.name);
             }
             // Teeth: some monomial of degree + 1 is not integrated exactly.
             let e = max_err_of_degree(&rule, rule.degree as u32 + 1);
-            assert!(e > 1e-6, "{} unexpectedly exact at degree {}", rule.name, rule.degree + 1);
+            assert!(
+                e > 1e-6,
+                "{} unexpectedly exact at degree {}",
+                rule.name,
+                rule.degree + 1
+            );
         }
     }
 
@@ -224,7 +234,11 @@ mod tests {
     fn points_inside_and_positivity() {
         for rule in ALL_RULES {
             for p in rule.points {
-                assert!(p.iter().all(|&x| x > 0.0) && p[0] + p[1] + p[2] < 1.0, "{}", rule.name);
+                assert!(
+                    p.iter().all(|&x| x > 0.0) && p[0] + p[1] + p[2] < 1.0,
+                    "{}",
+                    rule.name
+                );
             }
         }
         assert!(TET_1.is_positive() && TET_4.is_positive() && TET_14.is_positive());
@@ -238,7 +252,9 @@ mod tests {
         for rule in ALL_RULES {
             for i in 0..rule.len() {
                 for j in 0..i {
-                    let d: f64 = (0..3).map(|k| (rule.points[i][k] - rule.points[j][k]).abs()).sum();
+                    let d: f64 = (0..3)
+                        .map(|k| (rule.points[i][k] - rule.points[j][k]).abs())
+                        .sum();
                     assert!(d > 1e-3, "{}: points {i} and {j} coincide", rule.name);
                 }
             }

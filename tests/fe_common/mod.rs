@@ -21,7 +21,14 @@ pub fn cube(n: usize, order: ElementOrder, curve: impl Fn([f64; 3]) -> [f64; 3])
             }
         }
     }
-    let perms = [[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]];
+    let perms = [
+        [0, 1, 2],
+        [0, 2, 1],
+        [1, 0, 2],
+        [1, 2, 0],
+        [2, 0, 1],
+        [2, 1, 0],
+    ];
     let mut tets: Vec<[usize; 4]> = Vec::new();
     for k in 0..n {
         for j in 0..n {
@@ -83,7 +90,9 @@ pub fn cube(n: usize, order: ElementOrder, curve: impl Fn([f64; 3]) -> [f64; 3])
     let x0 = sel(&mesh, &|x| on(x[0], 0.0));
     let x1 = sel(&mesh, &|x| on(x[0], 1.0));
     let bnd = sel(&mesh, &|x| x.iter().any(|&c| on(c, 0.0) || on(c, 1.0)));
-    let int: Vec<usize> = (0..mesh.n_nodes()).filter(|i| bnd.binary_search(i).is_err()).collect();
+    let int: Vec<usize> = (0..mesh.n_nodes())
+        .filter(|i| bnd.binary_search(i).is_err())
+        .collect();
     mesh.insert_node_set("x0", x0);
     mesh.insert_node_set("x1", x1);
     mesh.insert_node_set("boundary", bnd);
@@ -147,7 +156,11 @@ pub fn boundary_faces(mesh: &TetMesh) -> Vec<Vec<usize>> {
             entry.0 += 1;
         }
     }
-    let mut faces: Vec<Vec<usize>> = count.into_values().filter(|(c, _)| *c == 1).map(|(_, f)| f).collect();
+    let mut faces: Vec<Vec<usize>> = count
+        .into_values()
+        .filter(|(c, _)| *c == 1)
+        .map(|(_, f)| f)
+        .collect();
     faces.sort();
     faces
 }
