@@ -694,9 +694,14 @@ fn assembly_speed() {
         let t1 = std::time::Instant::now();
         let (k, _m) = plan.assemble(&mat).unwrap();
         let t_asm = t1.elapsed().as_secs_f64();
-        let t2 = std::time::Instant::now();
-        let _ = plan.assemble(&mat).unwrap();
-        let t_asm2 = t2.elapsed().as_secs_f64();
+        // Best of 5 (the machine is shared; the minimum is the least disturbed run).
+        let t_asm2 = (0..5)
+            .map(|_| {
+                let t2 = std::time::Instant::now();
+                let _ = plan.assemble(&mat).unwrap();
+                t2.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min);
         let t3 = std::time::Instant::now();
         let _ = assemble_reference_triplets(&mesh, &mat, &dm).unwrap();
         let t_ref = t3.elapsed().as_secs_f64();
@@ -734,7 +739,7 @@ fn assembly_speed() {
         );
         println!(
             "{order:?}: {ne} elements, {} DOFs, nnz {}, {} colours, threads {}: plan {t_plan:.3} s, \
-             assemble K+M {t_asm:.3} s / {t_asm2:.3} s ({:.0} elements/s), serial triplets {t_ref:.3} s",
+             assemble K+M first {t_asm:.3} s, best of 5 {t_asm2:.3} s ({:.0} elements/s), serial triplets {t_ref:.3} s",
             dm.n_free(),
             k.val().len(),
             plan.n_colours(),

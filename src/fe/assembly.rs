@@ -191,9 +191,15 @@ pub struct AssemblyPlan {
     /// Per node, the rank of each component among the node's free components (`u8::MAX` if
     /// fixed): the row offset of DOF (a, i) inside node a's row group of any column.
     comp_rank: Vec<[u8; 3]>,
-    /// Per element, `npe²` offsets: `[a·npe + b]` is where node a's row group starts inside
-    /// every column of node b.
-    pair_offset: Vec<u32>,
+    /// Node graph (CSR): the sorted neighbours of node b (itself included) are
+    /// `adj[adj_ptr[b]..adj_ptr[b+1]]`; one "adjacency entry" per (b, neighbour) pair.
+    adj_ptr: Vec<usize>,
+    adj: Vec<usize>,
+    /// Per adjacency entry (b, a): where node a's row group starts inside every column of b.
+    adj_row_off: Vec<u32>,
+    /// Per element, `npe²` adjacency entries: `[a·npe + b]` is the entry (b, a), i.e. where the
+    /// element's block (a, b) accumulates.
+    pair_entry: Vec<u32>,
     /// Element colouring: colour c holds `colour_elems[colour_ptr[c]..colour_ptr[c+1]]`.
     colour_ptr: Vec<usize>,
     colour_elems: Vec<usize>,
@@ -329,19 +335,36 @@ impl AssemblyPlan {
         debug_assert_eq!(row_idx.len(), nnz);
         let symbolic = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
 
-        // Per-element scatter offsets.
-        let mut pair_offset = vec![0u32; ne * npe * npe];
-        pair_offset
+        // Flatten the node graph and record, per element and node pair, its adjacency entry.
+        let mut adj_ptr = Vec::with_capacity(n_nodes + 1);
+        adj_ptr.push(0usize);
+        for (a, _) in &adjacency {
+            adj_ptr.push(adj_ptr.last().unwrap() + a.len());
+        }
+        let n_adj = *adj_ptr.last().unwrap();
+        if n_adj > u32::MAX as usize {
+            return Err(FeError::Sparse(format!(
+                "node graph has {n_adj} entries, more than the 2^32 supported"
+            )));
+        }
+        let mut adj = Vec::with_capacity(n_adj);
+        let mut adj_row_off = Vec::with_capacity(n_adj);
+        for (a, off) in adjacency {
+            adj.extend(a);
+            adj_row_off.extend(off);
+        }
+        let mut pair_entry = vec![0u32; ne * npe * npe];
+        pair_entry
             .par_chunks_mut(npe * npe)
             .enumerate()
-            .for_each(|(e, off)| {
+            .for_each(|(e, out)| {
                 let conn = mesh.element(e);
                 for (b, &nb) in conn.iter().enumerate() {
-                    let (adj, adj_off) = &adjacency[nb];
+                    let row = &adj[adj_ptr[nb]..adj_ptr[nb + 1]];
                     for (a, &na) in conn.iter().enumerate() {
                         // Always found: a and b share element e.
-                        let p = adj.binary_search(&na).unwrap_or(0);
-                        off[a * npe + b] = adj_off[p];
+                        let p = row.binary_search(&na).unwrap_or(0);
+                        out[a * npe + b] = (adj_ptr[nb] + p) as u32;
                     }
                 }
             });
@@ -391,7 +414,10 @@ impl AssemblyPlan {
             dofmap: dofmap.clone(),
             symbolic,
             comp_rank,
-            pair_offset,
+            adj_ptr,
+            adj,
+            adj_row_off,
+            pair_entry,
             colour_ptr,
             colour_elems,
         })
@@ -435,25 +461,76 @@ impl AssemblyPlan {
         material: &Material,
     ) -> Result<(SparseColMat<usize, f64>, SparseColMat<usize, f64>), FeError> {
         material.validate()?;
-        let nnz = self.nnz();
-        let kv: Vec<AtomicU64> = (0..nnz).map(|_| AtomicU64::new(0)).collect();
-        let mv: Vec<AtomicU64> = (0..nnz).map(|_| AtomicU64::new(0)).collect();
+        // Accumulate per node pair (3×3 blocks of K, scalars of M) in node-graph order: an
+        // element then touches npe² nearby blocks instead of 3·npe scattered columns, which
+        // is about twice as cache-friendly; the DOF-level CSC is written afterwards in one
+        // streaming pass.
+        let n_adj = self.adj.len();
+        let kb: Vec<AtomicU64> = (0..9 * n_adj).map(|_| AtomicU64::new(0)).collect();
+        let mb: Vec<AtomicU64> = (0..n_adj).map(|_| AtomicU64::new(0)).collect();
         let lambda = material.lame_lambda();
         let mu = material.shear_modulus();
         let rho = material.density;
         match self.order {
-            ElementOrder::Tet4 => self.fill::<Tet4, 4>(lambda, mu, rho, &kv, &mv)?,
-            ElementOrder::Tet10 => self.fill::<Tet10, 10>(lambda, mu, rho, &kv, &mv)?,
+            ElementOrder::Tet4 => self.fill::<Tet4, 4>(lambda, mu, rho, &kb, &mb)?,
+            ElementOrder::Tet10 => self.fill::<Tet10, 10>(lambda, mu, rho, &kb, &mb)?,
         }
-        // Same size and alignment: this collect reuses the allocation in place.
-        let to_f64 = |v: Vec<AtomicU64>| -> Vec<f64> {
-            v.into_iter()
-                .map(|a| f64::from_bits(a.into_inner()))
-                .collect()
-        };
-        let k = SparseColMat::new(self.symbolic.clone(), to_f64(kv));
-        let m = SparseColMat::new(self.symbolic.clone(), to_f64(mv));
+        let (kv, mv) = self.expand(&kb, &mb);
+        let k = SparseColMat::new(self.symbolic.clone(), kv);
+        let m = SparseColMat::new(self.symbolic.clone(), mv);
         Ok((k, m))
+    }
+
+    /// Writes the node-pair accumulators into CSC value arrays over the free DOFs, in
+    /// parallel over nodes (each node owns the contiguous range of its columns).
+    fn expand(&self, kb: &[AtomicU64], mb: &[AtomicU64]) -> (Vec<f64>, Vec<f64>) {
+        let nnz = self.nnz();
+        let mut kv = vec![0.0; nnz];
+        let mut mv = vec![0.0; nnz];
+        let col_ptr = self.symbolic.col_ptr();
+        // Split the value arrays into per-node column ranges.
+        let mut parts = Vec::with_capacity(self.comp_rank.len());
+        let (mut krest, mut mrest) = (&mut kv[..], &mut mv[..]);
+        let mut col = 0usize;
+        for b in 0..self.comp_rank.len() {
+            let nf = self.comp_rank[b].iter().filter(|&&r| r != u8::MAX).count();
+            if nf == 0 {
+                continue;
+            }
+            let len = col_ptr[col + nf] - col_ptr[col];
+            let (kh, kt) = std::mem::take(&mut krest).split_at_mut(len);
+            let (mh, mt) = std::mem::take(&mut mrest).split_at_mut(len);
+            krest = kt;
+            mrest = mt;
+            parts.push((b, len / nf, kh, mh));
+            col += nf;
+        }
+        let get = |a: &AtomicU64| f64::from_bits(a.load(Ordering::Relaxed));
+        parts.into_par_iter().for_each(|(b, len, kcols, mcols)| {
+            let rank_b = self.comp_rank[b];
+            for j in 0..3 {
+                if rank_b[j] == u8::MAX {
+                    continue;
+                }
+                let r = rank_b[j] as usize * len..(rank_b[j] as usize + 1) * len;
+                let (kc, mc) = (&mut kcols[r.clone()], &mut mcols[r]);
+                for p in self.adj_ptr[b]..self.adj_ptr[b + 1] {
+                    let rank_a = self.comp_rank[self.adj[p]];
+                    let off = self.adj_row_off[p] as usize;
+                    for i in 0..3 {
+                        if rank_a[i] == u8::MAX {
+                            continue;
+                        }
+                        let q = off + rank_a[i] as usize;
+                        kc[q] = get(&kb[9 * p + 3 * i + j]);
+                        if i == j {
+                            mc[q] = get(&mb[p]);
+                        }
+                    }
+                }
+            }
+        });
+        (kv, mv)
     }
 
     fn fill<S: Shape<N>, const N: usize>(
@@ -461,8 +538,8 @@ impl AssemblyPlan {
         lambda: f64,
         mu: f64,
         rho: f64,
-        kv: &[AtomicU64],
-        mv: &[AtomicU64],
+        kb: &[AtomicU64],
+        mb: &[AtomicU64],
     ) -> Result<(), FeError> {
         for c in 0..self.n_colours() {
             let elems = &self.colour_elems[self.colour_ptr[c]..self.colour_ptr[c + 1]];
@@ -473,7 +550,7 @@ impl AssemblyPlan {
                 let mut m = [[0.0; N]; N];
                 element_stiffness::<S, N>(&coords, lambda, mu, &self.rules.stiffness, e, &mut k)?;
                 element_mass::<S, N>(&coords, rho, &self.rules.mass, e, &mut m)?;
-                self.scatter::<N>(e, conn, &k, &m, kv, mv);
+                self.scatter::<N>(e, &k, &m, kb, mb);
                 Ok::<(), FeError>(())
             })?;
         }
@@ -484,13 +561,12 @@ impl AssemblyPlan {
     fn scatter<const N: usize>(
         &self,
         e: usize,
-        conn: &[usize],
         k: &BlockMatrix<N>,
         m: &[[f64; N]; N],
-        kv: &[AtomicU64],
-        mv: &[AtomicU64],
+        kb: &[AtomicU64],
+        mb: &[AtomicU64],
     ) {
-        // Race-free: no other element of this colour touches a column of these nodes.
+        // Race-free: no other element of this colour shares a node, hence a node pair.
         #[inline(always)]
         fn add(a: &AtomicU64, v: f64) {
             a.store(
@@ -498,29 +574,17 @@ impl AssemblyPlan {
                 Ordering::Relaxed,
             );
         }
-        let off = &self.pair_offset[e * N * N..(e + 1) * N * N];
-        let col_ptr = self.symbolic.col_ptr();
-        for b in 0..N {
-            let nb = conn[b];
-            for j in 0..3 {
-                let Some(col) = self.dofmap.free_dof(nb, j) else {
-                    continue;
-                };
-                let base = col_ptr[col];
-                for a in 0..N {
-                    let rank = self.comp_rank[conn[a]];
-                    let start = base + off[a * N + b] as usize;
-                    for i in 0..3 {
-                        if rank[i] == u8::MAX {
-                            continue;
-                        }
-                        let pos = start + rank[i] as usize;
-                        add(&kv[pos], k[a][b][i][j]);
-                        if i == j {
-                            add(&mv[pos], m[a][b]);
-                        }
+        let entries = &self.pair_entry[e * N * N..(e + 1) * N * N];
+        for a in 0..N {
+            for b in 0..N {
+                let p = entries[a * N + b] as usize;
+                let blk = &kb[9 * p..9 * p + 9];
+                for i in 0..3 {
+                    for j in 0..3 {
+                        add(&blk[3 * i + j], k[a][b][i][j]);
                     }
                 }
+                add(&mb[p], m[a][b]);
             }
         }
     }
