@@ -35,6 +35,8 @@ fn meshes() -> Vec<(&'static str, TetMesh)> {
     ]
 }
 
+type Field = Box<dyn Fn([f64; 3]) -> [f64; 3]>;
+
 fn comp_of(dm: &DofMap, dof: usize) -> usize {
     dm.node_component(dof).unwrap().1
 }
@@ -88,7 +90,7 @@ fn rigid_motions_are_in_the_null_space_of_k() {
         let dm = DofMap::all_free(mesh.n_nodes());
         let (k, _) = assemble(&mesh, &mat, &dm).unwrap();
         let kn = fro(&k);
-        let fields: Vec<Box<dyn Fn([f64; 3]) -> [f64; 3]>> = vec![
+        let fields: Vec<Field> = vec![
             Box::new(|_| [1.0, 0.0, 0.0]),
             Box::new(|_| [0.0, 1.0, 0.0]),
             Box::new(|_| [0.0, 0.0, 1.0]),

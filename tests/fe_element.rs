@@ -1,6 +1,8 @@
 //! Element-level checks against independent references: textbook BᵀDB for Tet4 (and for Tet10
 //! at every point), the closed-form Tet10 consistent mass, and a Gauss–Legendre/Duffy
 //! reference rule built here.
+// Index loops mirror the tensor notation (a, b: nodes; i, j: components).
+#![allow(clippy::needless_range_loop)]
 
 use modalflex::fe::element::{
     BlockMatrix, Shape, Tet4, Tet10, element_mass, element_stiffness, element_volume, gradients,

@@ -13,6 +13,8 @@
 //!   bitwise deterministic whatever the thread count. The values live in `AtomicU64`s during
 //!   the scatter only so that this is expressible in safe Rust: with the colouring there is
 //!   never contention, and relaxed load/store compile to plain moves.
+// Index loops mirror the tensor notation (a, b: nodes; i, j: components).
+#![allow(clippy::needless_range_loop)]
 
 use super::element::{
     BlockMatrix, ElementRules, Shape, Tet4, Tet10, element_mass, element_stiffness, element_volume,
@@ -23,6 +25,9 @@ use faer::sparse::{SparseColMat, SparseColMatRef, SymbolicSparseColMat, Triplet}
 use rayon::prelude::*;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
+
+/// The assembled pair (K in N/m, M in kg), sharing one sparsity pattern, both triangles stored.
+pub type StiffnessMass = (SparseColMat<usize, f64>, SparseColMat<usize, f64>);
 
 /// Marker of a fixed DOF in [`DofMap`]'s table.
 const FIXED: usize = usize::MAX;
@@ -456,10 +461,7 @@ impl AssemblyPlan {
     /// Assembles stiffness K (N/m) and consistent mass M (kg) over the free DOFs, in parallel
     /// (rayon) and deterministically. Both share [`Self::symbolic`] and store both triangles.
     /// Fails with [`FeError::InvalidMaterial`] before any work if the material is invalid.
-    pub fn assemble(
-        &self,
-        material: &Material,
-    ) -> Result<(SparseColMat<usize, f64>, SparseColMat<usize, f64>), FeError> {
+    pub fn assemble(&self, material: &Material) -> Result<StiffnessMass, FeError> {
         material.validate()?;
         // Accumulate per node pair (3×3 blocks of K, scalars of M) in node-graph order: an
         // element then touches npe² nearby blocks instead of 3·npe scattered columns, which
@@ -596,7 +598,7 @@ pub fn assemble(
     mesh: &TetMesh,
     material: &Material,
     dofmap: &DofMap,
-) -> Result<(SparseColMat<usize, f64>, SparseColMat<usize, f64>), FeError> {
+) -> Result<StiffnessMass, FeError> {
     AssemblyPlan::new(mesh, dofmap)?.assemble(material)
 }
 
@@ -608,12 +610,12 @@ pub fn assemble_reference_triplets(
     mesh: &TetMesh,
     material: &Material,
     dofmap: &DofMap,
-) -> Result<(SparseColMat<usize, f64>, SparseColMat<usize, f64>), FeError> {
+) -> Result<StiffnessMass, FeError> {
     fn run<S: Shape<N>, const N: usize>(
         mesh: &TetMesh,
         material: &Material,
         dofmap: &DofMap,
-    ) -> Result<(SparseColMat<usize, f64>, SparseColMat<usize, f64>), FeError> {
+    ) -> Result<StiffnessMass, FeError> {
         let rules = ElementRules::default_for(mesh.order);
         let (lambda, mu) = (material.lame_lambda(), material.shear_modulus());
         let mut kt = Vec::new();

@@ -12,6 +12,8 @@
 //! [`BlockMatrix<N>`] holds the stiffness as N × N blocks of 3 × 3 (DOF order node by node,
 //! x, y, z), the mass is kept as the scalar N × N matrix `∫ ρ N_a N_b dV` — the full
 //! consistent mass is that matrix ⊗ I₃.
+// Index loops mirror the tensor notation (a, b: nodes; i, j: components).
+#![allow(clippy::needless_range_loop)]
 
 use super::FeError;
 use super::quadrature::{TET_1, TET_4, TET_14, TetRule};

@@ -1,5 +1,7 @@
 //! Small structured test meshes for the FE tests (the crate's generators are not used here,
 //! so these tests stand on their own).
+// Index loops mirror the tensor notation (a, b: nodes; i, j: components).
+#![allow(clippy::needless_range_loop)]
 #![allow(dead_code)]
 
 use modalflex::mesh::{ElementOrder, TET10_EDGES, TetMesh, tet_volume};
