@@ -1,1 +1,658 @@
-//! todo
+//! The complete modal solution of K φ = ω² M φ: every mode below a cutoff, or the N lowest,
+//! with a proof that none was missed.
+//!
+//! Method (DESIGN §6): block shift-invert Lanczos ([`super::lanczos`]) on sparse LDLᵀ
+//! factorisations of K − σM ([`super::shift`]), with spectrum slicing — several shifts
+//! walking up the spectrum, each run responsible for about `slice_modes` eigenvalues —
+//! when many modes are wanted. Completeness is proved by Sylvester's law of inertia: the
+//! negative-pivot count of the LDLᵀ at every shift must equal the number of eigenvalues
+//! found below it, and at the cutoff σ_c = (2π f_cut)² it is reported as `sturm_count`.
+//! Any mismatch is an error ("found N of M modes"), never a silent gap.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use faer::sparse::SparseColMatRef;
+use faer::sparse::linalg::matmul::sparse_dense_matmul;
+use faer::{Accum, Mat, Par};
+
+use super::lanczos::{self, Locked, LowerGoal, RitzPair, RunConfig, UpperGoal};
+use super::shift::{ShiftAnalysis, ShiftedFactor};
+
+/// Errors of the eigen solution.
+#[derive(Debug, thiserror::Error)]
+pub enum EigenError {
+    /// K and M do not have matching square shapes.
+    #[error("matrix shape mismatch: {0}")]
+    Shape(String),
+    /// A sparse factorisation failed.
+    #[error("factorisation failed: {0}")]
+    Factorization(String),
+    /// A dense kernel failed (should not happen for finite input).
+    #[error("dense eigen solve failed: {0}")]
+    Dense(String),
+    /// An option is out of range.
+    #[error("invalid eigen option `{name}`: {reason}")]
+    InvalidOption {
+        /// Option name.
+        name: &'static str,
+        /// Why.
+        reason: String,
+    },
+    /// K − σM has negative pivots for σ below zero: K is not positive semi-definite or M is
+    /// not positive definite.
+    #[error(
+        "K - sigma*M has {negative} negative pivots at sigma = {sigma:e} < 0: the stiffness is not positive semi-definite (bad elements or constraints?)"
+    )]
+    Indefinite {
+        /// The shift.
+        sigma: f64,
+        /// Negative pivots found.
+        negative: usize,
+    },
+    /// The inertia count disagrees with the modes found: some were missed.
+    #[error(
+        "completeness check failed: found {found} of {expected} modes below {below_hz:.6} Hz (inertia count); the Lanczos runs missed some"
+    )]
+    Incomplete {
+        /// Modes found below the check frequency.
+        found: usize,
+        /// Eigenvalues below it by inertia.
+        expected: usize,
+        /// The check frequency (Hz).
+        below_hz: f64,
+    },
+}
+
+/// Which modes to compute.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ModeSelection {
+    /// Every mode with frequency below `max_hz` (Hz), proved complete by an inertia count.
+    BelowFrequency {
+        /// Cutoff frequency in Hz.
+        max_hz: f64,
+    },
+    /// The `count` lowest modes (rigid modes included).
+    Lowest {
+        /// Number of modes.
+        count: usize,
+    },
+}
+
+/// A progress callback: receives one human-readable line per stage.
+pub type Progress = Arc<dyn Fn(&str) + Send + Sync>;
+
+/// Numerical options of the eigen solution.
+#[derive(Clone)]
+pub struct EigenOptions {
+    /// Lanczos block size (default 24).
+    pub block_size: usize,
+    /// Target number of new eigenvalues per shift when slicing (default 150).
+    pub slice_modes: usize,
+    /// Convergence tolerance on the relative Ritz residual of θ = 1/(λ − σ) (default 1e-10).
+    pub tol: f64,
+    /// Parallelism for the factorisations and dense kernels.
+    pub par: Par,
+    /// Seed of the random start blocks (results are reproducible for a given seed).
+    pub seed: u64,
+    /// Optional progress reporting.
+    pub progress: Option<Progress>,
+}
+
+impl Default for EigenOptions {
+    fn default() -> Self {
+        EigenOptions {
+            block_size: 24,
+            slice_modes: 150,
+            tol: 1e-10,
+            par: Par::rayon(0),
+            seed: 0x6d6f_6461_6c66_6c78,
+            progress: None,
+        }
+    }
+}
+
+/// Counters of what the solution did.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct EigenStats {
+    /// Shifts used, as frequencies in Hz (negative shifts reported as −√|σ|/2π).
+    pub shifts_hz: Vec<f64>,
+    /// Number of numeric LDLᵀ factorisations.
+    pub factorizations: usize,
+    /// Total block Lanczos steps over all runs.
+    pub lanczos_steps: usize,
+    /// Largest Lanczos basis used (columns).
+    pub max_basis: usize,
+    /// Largest relative residual ‖Kφ − λMφ‖ / (‖Kφ‖ + |λ|‖Mφ‖) over the returned modes.
+    pub max_relative_residual: f64,
+    /// Stored values of one LDLᵀ factor (memory: 8 bytes each).
+    pub factor_values: usize,
+}
+
+/// The result: eigenvalues λ = ω² (rad²/s²), M-orthonormal mode shapes, completeness proof.
+pub struct Modes {
+    /// Eigenvalues λ = ω² in (rad/s)², ascending. Rigid modes are ≈ 0 (may be slightly
+    /// negative from rounding).
+    pub eigenvalues: Vec<f64>,
+    /// Mode shapes, n × k, columns M-orthonormal (φᵀMφ = 1, in 1/√kg).
+    pub shapes: Mat<f64>,
+    /// For [`ModeSelection::BelowFrequency`]: the number of eigenvalues below the cutoff by
+    /// inertia (equal to the number returned, or the solve fails).
+    pub sturm_count: Option<usize>,
+    /// The frequency (Hz) at which the final inertia check was made.
+    pub verified_below_hz: f64,
+    /// Counters.
+    pub stats: EigenStats,
+}
+
+impl Modes {
+    /// Frequencies f = √λ / 2π in Hz (negative rounding-level λ reported as 0 Hz).
+    pub fn frequencies_hz(&self) -> Vec<f64> {
+        self.eigenvalues.iter().map(|&l| lambda_to_hz(l)).collect()
+    }
+
+    /// Number of modes.
+    pub fn len(&self) -> usize {
+        self.eigenvalues.len()
+    }
+
+    /// True when no mode was found.
+    pub fn is_empty(&self) -> bool {
+        self.eigenvalues.is_empty()
+    }
+}
+
+/// f = √max(λ, 0) / 2π (Hz).
+pub fn lambda_to_hz(lambda: f64) -> f64 {
+    lambda.max(0.0).sqrt() / (2.0 * std::f64::consts::PI)
+}
+
+/// λ = (2π f)² (rad²/s²).
+pub fn hz_to_lambda(f_hz: f64) -> f64 {
+    let w = 2.0 * std::f64::consts::PI * f_hz;
+    w * w
+}
+
+fn shift_hz(sigma: f64) -> f64 {
+    sigma.signum() * sigma.abs().sqrt() / (2.0 * std::f64::consts::PI)
+}
+
+/// Computes the selected modes of K φ = λ M φ (K symmetric positive semi-definite, M
+/// symmetric positive definite, both stored with both triangles; sharing one pattern is
+/// fastest). Fails loudly if the inertia count disagrees with the modes found.
+pub fn solve(
+    k: SparseColMatRef<'_, usize, f64>,
+    m: SparseColMatRef<'_, usize, f64>,
+    selection: ModeSelection,
+    opts: &EigenOptions,
+) -> Result<Modes, EigenError> {
+    if opts.block_size == 0 {
+        return Err(EigenError::InvalidOption {
+            name: "block_size",
+            reason: "must be at least 1".into(),
+        });
+    }
+    if opts.slice_modes < 2 {
+        return Err(EigenError::InvalidOption {
+            name: "slice_modes",
+            reason: "must be at least 2".into(),
+        });
+    }
+    if !(opts.tol > 0.0 && opts.tol < 1e-2) {
+        return Err(EigenError::InvalidOption {
+            name: "tol",
+            reason: format!("must be in (0, 1e-2), got {}", opts.tol),
+        });
+    }
+    match selection {
+        ModeSelection::BelowFrequency { max_hz } if !(max_hz.is_finite() && max_hz > 0.0) => {
+            return Err(EigenError::InvalidOption {
+                name: "max_hz",
+                reason: format!("cutoff frequency must be positive and finite, got {max_hz}"),
+            });
+        }
+        ModeSelection::Lowest { count } if count > k.nrows() => {
+            return Err(EigenError::InvalidOption {
+                name: "count",
+                reason: format!("{count} modes requested but the model has only {} DOFs", k.nrows()),
+            });
+        }
+        _ => {}
+    }
+    let analysis = ShiftAnalysis::new(k, m)?;
+    let n = k.nrows();
+    let mut slicer = Slicer {
+        analysis: &analysis,
+        k,
+        m,
+        opts,
+        found: Vec::new(),
+        checkpoints: Vec::new(),
+        stats: EigenStats {
+            factor_values: analysis.factor_len(),
+            ..Default::default()
+        },
+        run_index: 0,
+    };
+    if n == 0 {
+        return Ok(slicer.finish(None, 0.0, usize::MAX));
+    }
+    match selection {
+        ModeSelection::BelowFrequency { max_hz } => {
+            let lambda_c = hz_to_lambda(max_hz);
+            // A shift just below zero: any negative pivot there means K is not PSD.
+            slicer.checkpoint_below_zero(-1e-4 * lambda_c)?;
+            let nu_c = slicer.checkpoint(lambda_c)?.0;
+            slicer.say(format!(
+                "inertia at {max_hz} Hz: {nu_c} eigenvalues below the cutoff ({n} DOFs)"
+            ));
+            slicer.walk(Goal::Below { lambda_c })?;
+            slicer.check_count(lambda_c, nu_c)?;
+            Ok(slicer.finish(Some(nu_c), lambda_to_hz(lambda_c), usize::MAX))
+        }
+        ModeSelection::Lowest { count } => {
+            if count == 0 {
+                return Ok(slicer.finish(None, 0.0, 0));
+            }
+            let lambda_ref = 1e-3 * diag_ratio(k, m);
+            slicer.checkpoint_below_zero(-lambda_ref)?;
+            let top = slicer.walk(Goal::Lowest { count })?;
+            Ok(slicer.finish(None, lambda_to_hz(top), count))
+        }
+    }
+}
+
+/// Σ diag K / Σ diag M: a scale of the upper part of the spectrum (rad²/s²).
+fn diag_ratio(k: SparseColMatRef<'_, usize, f64>, m: SparseColMatRef<'_, usize, f64>) -> f64 {
+    let diag = |a: SparseColMatRef<'_, usize, f64>| -> f64 {
+        (0..a.ncols())
+            .map(|j| {
+                a.row_idx_of_col(j)
+                    .zip(a.val_of_col(j))
+                    .filter(|(i, _)| *i == j)
+                    .map(|(_, v)| *v)
+                    .sum::<f64>()
+            })
+            .sum()
+    };
+    let r = diag(k) / diag(m);
+    if r.is_finite() && r > 0.0 { r } else { 1.0 }
+}
+
+/// What the walk through the spectrum must establish.
+#[derive(Clone, Copy, Debug)]
+enum Goal {
+    /// Every eigenvalue below λ_c (a checkpoint made before the walk).
+    Below { lambda_c: f64 },
+    /// The `count` lowest eigenvalues, below some checkpoint.
+    Lowest { count: usize },
+}
+
+/// A shift at which the inertia is known: ν(σ) eigenvalues lie below σ.
+#[derive(Clone, Copy, Debug)]
+struct Checkpoint {
+    sigma: f64,
+    nu: usize,
+    /// Whether a Lanczos run was made at this shift.
+    used: bool,
+}
+
+/// State of the walk: the accepted eigenpairs and the inertia checkpoints.
+///
+/// The interval (σ_{i−1}, σ_i] between consecutive checkpoints holds exactly
+/// ν(σ_i) − ν(σ_{i−1}) eigenvalues (Sylvester). An interval is complete when that many
+/// accepted eigenvalues lie in it. Each Lanczos run works in the M-orthogonal complement of
+/// everything accepted so far (locking), so nothing is found twice and later runs need not
+/// spend steps on earlier modes; the walk stops when every interval up to the goal is
+/// complete, which is then a proof that no mode was missed.
+struct Slicer<'a> {
+    analysis: &'a ShiftAnalysis,
+    k: SparseColMatRef<'a, usize, f64>,
+    m: SparseColMatRef<'a, usize, f64>,
+    opts: &'a EigenOptions,
+    found: Vec<RitzPair>,
+    checkpoints: Vec<Checkpoint>,
+    stats: EigenStats,
+    run_index: u64,
+}
+
+impl<'a> Slicer<'a> {
+    fn say(&self, msg: String) {
+        if let Some(p) = &self.opts.progress {
+            p(&msg);
+        } else if std::env::var_os("MODALFLEX_DEBUG").is_some() {
+            eprintln!("{msg}");
+        }
+    }
+
+    fn factor(&mut self, sigma: f64) -> Result<ShiftedFactor<'a>, EigenError> {
+        let t0 = Instant::now();
+        let f = self.analysis.factor(sigma, self.opts.par)?;
+        self.stats.factorizations += 1;
+        self.say(format!(
+            "  LDLT at {:.3} Hz: {} eigenvalues below ({:.2} s)",
+            shift_hz(f.sigma),
+            f.negative_pivots,
+            t0.elapsed().as_secs_f64()
+        ));
+        Ok(f)
+    }
+
+    /// Factorises at σ and records the checkpoint; returns ν(σ) and the factor.
+    fn checkpoint(&mut self, sigma: f64) -> Result<(usize, ShiftedFactor<'a>), EigenError> {
+        let f = self.factor(sigma)?;
+        let cp = Checkpoint {
+            sigma: f.sigma,
+            nu: f.negative_pivots,
+            used: false,
+        };
+        // Inertia is monotone in σ; a violation means the factorisation is unreliable.
+        let pos = self.checkpoints.partition_point(|c| c.sigma < cp.sigma);
+        let below_ok = pos == 0 || self.checkpoints[pos - 1].nu <= cp.nu;
+        let above_ok = pos == self.checkpoints.len() || self.checkpoints[pos].nu >= cp.nu;
+        if !(below_ok && above_ok) {
+            return Err(EigenError::Factorization(format!(
+                "inertia counts are not monotone near sigma = {:e}: the LDLT is numerically unreliable",
+                cp.sigma
+            )));
+        }
+        self.checkpoints.insert(pos, cp);
+        Ok((cp.nu, f))
+    }
+
+    fn checkpoint_below_zero(&mut self, sigma: f64) -> Result<(), EigenError> {
+        let (nu, f) = self.checkpoint(sigma)?;
+        if nu != 0 {
+            return Err(EigenError::Indefinite {
+                sigma: f.sigma,
+                negative: nu,
+            });
+        }
+        Ok(())
+    }
+
+    fn found_below(&self, sigma: f64) -> usize {
+        self.found.iter().filter(|p| p.lambda < sigma).count()
+    }
+
+    /// The lowest incomplete interval as checkpoint indices (i − 1, i), or None.
+    fn first_incomplete(&self) -> Result<Option<usize>, EigenError> {
+        for i in 1..self.checkpoints.len() {
+            let cp = self.checkpoints[i];
+            let below = self.found_below(cp.sigma);
+            if below > cp.nu {
+                return Err(EigenError::Factorization(format!(
+                    "{below} modes accepted below {:.6} Hz but the inertia count is {}: an eigenvalue sits on the shift",
+                    lambda_to_hz(cp.sigma),
+                    cp.nu
+                )));
+            }
+            if below < cp.nu {
+                return Ok(Some(i));
+            }
+        }
+        Ok(None)
+    }
+
+    fn config(&mut self, wanted: usize) -> RunConfig {
+        self.run_index += 1;
+        let b = self.opts.block_size;
+        RunConfig {
+            block: b,
+            max_basis: (2 * wanted + 4 * b).max(6 * b),
+            tol: self.opts.tol,
+            par: self.opts.par,
+            seed: self.opts.seed.wrapping_add(self.run_index.wrapping_mul(0x9e37_79b9_7f4a_7c15)),
+        }
+    }
+
+    /// Walks up the spectrum until the goal is established; returns the highest shift
+    /// below which every eigenvalue is known.
+    fn walk(&mut self, goal: Goal) -> Result<f64, EigenError> {
+        let s = self.opts.slice_modes;
+        let limit = match goal {
+            Goal::Below { lambda_c } => lambda_c,
+            Goal::Lowest { .. } => f64::INFINITY,
+        };
+        for _ in 0..10_000 {
+            let Some(i) = self.first_incomplete()? else {
+                let top = *self.checkpoints.last().expect("a checkpoint below zero exists");
+                match goal {
+                    Goal::Below { .. } => return Ok(top.sigma),
+                    Goal::Lowest { count } if top.nu >= count => return Ok(top.sigma),
+                    Goal::Lowest { count } => {
+                        self.extend(top, count)?;
+                        continue;
+                    }
+                }
+            };
+            let (lo, hi) = (self.checkpoints[i - 1], self.checkpoints[i]);
+            let missing = hi.nu - self.found_below(hi.sigma);
+            // Anchor the interpolation at the top of what is known inside the interval,
+            // unless a run at the interval's top already fell short (then bisect by count).
+            let (a, n_a) = if hi.used {
+                (lo.sigma, lo.nu)
+            } else {
+                let top = self
+                    .found
+                    .iter()
+                    .map(|p| p.lambda)
+                    .filter(|&l| l > lo.sigma && l < hi.sigma)
+                    .fold(lo.sigma, f64::max);
+                (top, self.found.iter().filter(|p| p.lambda <= top).count())
+            };
+            let above_a = hi.nu.saturating_sub(n_a).max(1);
+            let target = if missing <= s {
+                above_a.div_ceil(2)
+            } else {
+                (s / 2).min(above_a.div_ceil(2))
+            };
+            let sigma = interpolate(a, n_a, hi.sigma, hi.nu, target, lo.sigma);
+            let (nu, fac) = self.checkpoint(sigma)?;
+            let lower_missing = nu - self.found_below(fac.sigma);
+            if lower_missing > 2 * s {
+                continue; // too many below the new shift: split again first
+            }
+            let (upper_missing, upper_limit) = {
+                let j = self.checkpoints.partition_point(|c| c.sigma <= fac.sigma);
+                let next = self.checkpoints[j];
+                (next.nu - self.found_below(next.sigma), next.sigma)
+            };
+            let want_above = (s / 2).max(1);
+            let upper = if upper_missing - lower_missing <= want_above {
+                UpperGoal::Exactly {
+                    limit: upper_limit,
+                    count: upper_missing - lower_missing,
+                }
+            } else {
+                UpperGoal::AtLeast(want_above)
+            };
+            let lower = LowerGoal {
+                lower: lo.sigma,
+                count: lower_missing,
+            };
+            let wanted = lower_missing
+                + match upper {
+                    UpperGoal::Exactly { count, .. } => count,
+                    UpperGoal::AtLeast(k) => k,
+                };
+            self.run_at(&fac, lower, upper, wanted, limit)?;
+            let sig = fac.sigma;
+            if let Some(c) = self.checkpoints.iter_mut().find(|c| c.sigma == sig) {
+                c.used = true;
+            }
+        }
+        Err(EigenError::Incomplete {
+            found: self.found.len(),
+            expected: self.checkpoints.last().map_or(0, |c| c.nu),
+            below_hz: lambda_to_hz(self.checkpoints.last().map_or(0.0, |c| c.sigma)),
+        })
+    }
+
+    /// Lowest-count mode with every interval complete but too few modes: run at the top
+    /// checkpoint if unused, otherwise add a checkpoint further up (Weyl's law N ∝ λ^{3/2}).
+    fn extend(&mut self, top: Checkpoint, count: usize) -> Result<(), EigenError> {
+        let s = self.opts.slice_modes;
+        if !top.used {
+            let fac = self.factor(top.sigma)?;
+            let want = (count - top.nu + 1).min(s).max(1);
+            self.run_at(
+                &fac,
+                LowerGoal {
+                    lower: top.sigma,
+                    count: 0,
+                },
+                UpperGoal::AtLeast(want),
+                want,
+                f64::INFINITY,
+            )?;
+            if let Some(c) = self.checkpoints.iter_mut().find(|c| c.sigma == top.sigma) {
+                c.used = true;
+            }
+            return Ok(());
+        }
+        let n_found = self.found.len();
+        let u = self.found.iter().map(|p| p.lambda).fold(top.sigma, f64::max);
+        let goal_n = (count + 2 + count / 20).min(n_found + s);
+        let sigma = if u > 0.0 && n_found > 0 {
+            u * ((goal_n as f64 + 0.5) / n_found as f64).powf(2.0 / 3.0)
+        } else {
+            2.0 * top.sigma.abs().max(f64::MIN_POSITIVE)
+        };
+        let sigma = sigma.max(u + 1e-6 * u.abs()).max(top.sigma.abs() * 1e-3);
+        let (nu, _) = self.checkpoint(sigma)?;
+        if nu == top.nu && nu == self.found_below(sigma) && nu < count {
+            // Nothing new in (top, σ]: the next checkpoint doubles the reach.
+            let sigma2 = 2.0 * sigma;
+            self.checkpoint(sigma2)?;
+        }
+        Ok(())
+    }
+
+    /// One Lanczos run at the factor's shift, locked against all accepted modes; accepts
+    /// every converged pair above the lower bound and below `limit`.
+    fn run_at(
+        &mut self,
+        fac: &ShiftedFactor<'_>,
+        lower: LowerGoal,
+        upper: UpperGoal,
+        wanted: usize,
+        limit: f64,
+    ) -> Result<(), EigenError> {
+        let cfg = self.config(wanted);
+        let n = self.k.nrows();
+        let nl = self.found.len();
+        let x = Mat::<f64>::from_fn(n, nl, |i, j| self.found[j].vector[i]);
+        let mut mx = Mat::<f64>::zeros(n, nl);
+        if nl > 0 {
+            sparse_dense_matmul(mx.as_mut(), Accum::Replace, self.m, x.as_ref(), 1.0, self.opts.par);
+        }
+        let locked = (nl > 0).then(|| Locked {
+            x: x.as_ref(),
+            mx: mx.as_ref(),
+        });
+        let t0 = Instant::now();
+        let res = lanczos::run(fac, self.m, locked, lower, upper, cfg)?;
+        let before = self.found.len();
+        for p in res.pairs {
+            if p.lambda > lower.lower && p.lambda < limit {
+                self.found.push(p);
+            }
+        }
+        self.stats.shifts_hz.push(shift_hz(fac.sigma));
+        self.stats.lanczos_steps += res.steps;
+        self.stats.max_basis = self.stats.max_basis.max(res.basis);
+        self.say(format!(
+            "  Lanczos at {:.3} Hz: {} steps, basis {}, {} new modes ({} in all){} ({:.2} s)",
+            shift_hz(fac.sigma),
+            res.steps,
+            res.basis,
+            self.found.len() - before,
+            self.found.len(),
+            if res.satisfied { "" } else { " (basis full)" },
+            t0.elapsed().as_secs_f64()
+        ));
+        Ok(())
+    }
+
+    fn check_count(&self, lambda_c: f64, nu_c: usize) -> Result<(), EigenError> {
+        let found = self.found_below(lambda_c);
+        if found != nu_c {
+            return Err(EigenError::Incomplete {
+                found,
+                expected: nu_c,
+                below_hz: lambda_to_hz(lambda_c),
+            });
+        }
+        Ok(())
+    }
+
+    /// Sorts, truncates (to `keep` or to the cutoff), computes residuals and packs the result.
+    fn finish(mut self, sturm: Option<usize>, verified_hz: f64, keep: usize) -> Modes {
+        self.found.sort_by(|a, b| a.lambda.total_cmp(&b.lambda));
+        if let Some(nu) = sturm {
+            self.found.truncate(nu);
+        }
+        self.found.truncate(keep);
+        let n = self.k.nrows();
+        let kk = self.found.len();
+        let shapes = Mat::<f64>::from_fn(n, kk, |i, j| self.found[j].vector[i]);
+        let eigenvalues: Vec<f64> = self.found.iter().map(|p| p.lambda).collect();
+        self.stats.max_relative_residual = relative_residual(self.k, self.m, &shapes, &eigenvalues, self.opts.par);
+        Modes {
+            eigenvalues,
+            shapes,
+            sturm_count: sturm,
+            verified_below_hz: verified_hz,
+            stats: self.stats,
+        }
+    }
+}
+
+/// The shift σ in (a, b) where a model N(λ) = N_a + (N_b − N_a)·(λ^{3/2} − a^{3/2}) /
+/// (b^{3/2} − a^{3/2}) (Weyl's law for 3D solids, with a clipped at max(a, 0)) reaches
+/// N_a + target; kept strictly inside (max(a, floor), b).
+fn interpolate(a: f64, n_a: usize, b: f64, n_b: usize, target: usize, floor: f64) -> f64 {
+    let a0 = a.max(floor).max(0.0);
+    let span = n_b.saturating_sub(n_a).max(1) as f64;
+    let t = (target as f64 / span).clamp(0.02, 0.98);
+    let p = |x: f64| x.max(0.0).powf(1.5);
+    let sigma = (p(a0) + t * (p(b) - p(a0))).powf(2.0 / 3.0);
+    let lo = a.max(floor);
+    let width = b - lo;
+    sigma.clamp(lo + 0.02 * width, b - 0.02 * width)
+}
+
+
+/// max_i ‖Kφ_i − λ_i Mφ_i‖ / (‖Kφ_i‖ + |λ_i| ‖Mφ_i‖).
+pub fn relative_residual(
+    k: SparseColMatRef<'_, usize, f64>,
+    m: SparseColMatRef<'_, usize, f64>,
+    shapes: &Mat<f64>,
+    eigenvalues: &[f64],
+    par: Par,
+) -> f64 {
+    let n = shapes.nrows();
+    let kk = shapes.ncols();
+    if kk == 0 {
+        return 0.0;
+    }
+    let mut kx = Mat::<f64>::zeros(n, kk);
+    let mut mx = Mat::<f64>::zeros(n, kk);
+    sparse_dense_matmul(kx.as_mut(), Accum::Replace, k, shapes.as_ref(), 1.0, par);
+    sparse_dense_matmul(mx.as_mut(), Accum::Replace, m, shapes.as_ref(), 1.0, par);
+    (0..kk)
+        .map(|j| {
+            let l = eigenvalues[j];
+            let (mut r, mut nk, mut nm) = (0.0, 0.0, 0.0);
+            for i in 0..n {
+                let a = kx[(i, j)];
+                let b = mx[(i, j)];
+                r += (a - l * b).powi(2);
+                nk += a * a;
+                nm += b * b;
+            }
+            r.sqrt() / (nk.sqrt() + l.abs() * nm.sqrt()).max(f64::MIN_POSITIVE)
+        })
+        .fold(0.0, f64::max)
+}

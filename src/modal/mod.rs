@@ -2,3 +2,7 @@
 //! a Sturm/inertia proof of completeness). Craig–Bampton reduction will live beside it.
 
 pub mod eigen;
+pub(crate) mod lanczos;
+pub mod shift;
+
+pub use eigen::{EigenError, EigenOptions, ModeSelection, Modes};

@@ -1,0 +1,248 @@
+//! The eigen solver against closed-form spectra.
+//!
+//! The trilinear (Q1) finite-element Laplacian on a uniform grid is a Kronecker sum of 1D
+//! linear-element pencils, K = K₁⊗M₁⊗M₁ + M₁⊗K₁⊗M₁ + M₁⊗M₁⊗K₁, M = M₁⊗M₁⊗M₁, so its
+//! generalised eigenvalues are λ_i + λ_j + λ_k with the 1D values
+//! λ = (6/h²)(1 − cos θ)/(2 + cos θ). On a cube grid the spectrum is full of exact
+//! degeneracies (multiplicity 3 and 6) — the hard case for Lanczos.
+
+use faer::sparse::{SparseColMat, Triplet};
+use modalflex::modal::eigen::{EigenOptions, ModeSelection, lambda_to_hz, solve};
+
+struct Pencil1d {
+    k: Vec<Vec<f64>>,
+    m: Vec<Vec<f64>>,
+    lambdas: Vec<f64>,
+}
+
+/// 1D linear elements on [0, 1] with `nel` elements; Dirichlet removes both end nodes.
+fn pencil_1d(nel: usize, dirichlet: bool) -> Pencil1d {
+    let h = 1.0 / nel as f64;
+    let nn = nel + 1;
+    let mut k = vec![vec![0.0; nn]; nn];
+    let mut m = vec![vec![0.0; nn]; nn];
+    for e in 0..nel {
+        let (a, b) = (e, e + 1);
+        k[a][a] += 1.0 / h;
+        k[b][b] += 1.0 / h;
+        k[a][b] -= 1.0 / h;
+        k[b][a] -= 1.0 / h;
+        m[a][a] += h / 3.0;
+        m[b][b] += h / 3.0;
+        m[a][b] += h / 6.0;
+        m[b][a] += h / 6.0;
+    }
+    let range: Vec<usize> = if dirichlet { (1..nel).collect() } else { (0..nn).collect() };
+    let sub = |a: &Vec<Vec<f64>>| -> Vec<Vec<f64>> {
+        range.iter().map(|&i| range.iter().map(|&j| a[i][j]).collect()).collect()
+    };
+    let ks: Vec<usize> = if dirichlet { (1..nel).collect() } else { (0..nn).collect() };
+    let lambdas = ks
+        .iter()
+        .map(|&kk| {
+            let th = std::f64::consts::PI * kk as f64 / nel as f64;
+            6.0 / (h * h) * (1.0 - th.cos()) / (2.0 + th.cos())
+        })
+        .collect();
+    Pencil1d {
+        k: sub(&k),
+        m: sub(&m),
+        lambdas,
+    }
+}
+
+/// The 3D Kronecker-sum pencil for grids of `nel` elements per direction, scaled so that
+/// eigenvalues sit in a physically plausible range (`scale`·λ).
+fn pencil_3d(nel: [usize; 3], dirichlet: bool, scale: f64) -> (SparseColMat<usize, f64>, SparseColMat<usize, f64>, Vec<f64>) {
+    let p: Vec<Pencil1d> = nel.iter().map(|&n| pencil_1d(n, dirichlet)).collect();
+    let dims: Vec<usize> = p.iter().map(|q| q.k.len()).collect();
+    let n = dims[0] * dims[1] * dims[2];
+    let idx = |i: usize, j: usize, l: usize| (i * dims[1] + j) * dims[2] + l;
+    let mut tk = Vec::new();
+    let mut tm = Vec::new();
+    for i in 0..dims[0] {
+        for i2 in 0..dims[0] {
+            if (i as isize - i2 as isize).abs() > 1 {
+                continue;
+            }
+            for j in 0..dims[1] {
+                for j2 in 0..dims[1] {
+                    if (j as isize - j2 as isize).abs() > 1 {
+                        continue;
+                    }
+                    for l in 0..dims[2] {
+                        for l2 in 0..dims[2] {
+                            if (l as isize - l2 as isize).abs() > 1 {
+                                continue;
+                            }
+                            let (kx, mx) = (p[0].k[i][i2], p[0].m[i][i2]);
+                            let (ky, my) = (p[1].k[j][j2], p[1].m[j][j2]);
+                            let (kz, mz) = (p[2].k[l][l2], p[2].m[l][l2]);
+                            let kv = scale * (kx * my * mz + mx * ky * mz + mx * my * kz);
+                            let mv = mx * my * mz;
+                            let (r, c) = (idx(i, j, l), idx(i2, j2, l2));
+                            tk.push(Triplet::new(r, c, kv));
+                            tm.push(Triplet::new(r, c, mv));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let k = SparseColMat::try_new_from_triplets(n, n, &tk).unwrap();
+    let m = SparseColMat::try_new_from_triplets(n, n, &tm).unwrap();
+    let mut exact = Vec::with_capacity(n);
+    for a in &p[0].lambdas {
+        for b in &p[1].lambdas {
+            for c in &p[2].lambdas {
+                exact.push(scale * (a + b + c));
+            }
+        }
+    }
+    exact.sort_by(f64::total_cmp);
+    (k, m, exact)
+}
+
+fn assert_spectrum(found: &[f64], exact: &[f64], rel: f64) {
+    assert_eq!(found.len(), exact.len(), "mode count");
+    let top = exact.last().copied().unwrap_or(1.0).abs();
+    for (i, (f, e)) in found.iter().zip(exact).enumerate() {
+        let err = (f - e).abs() / e.abs().max(1e-12 * top);
+        assert!(err < rel, "eigenvalue {i}: found {f:e}, exact {e:e}, rel err {err:e}");
+    }
+}
+
+/// A cutoff frequency halfway between two distinct exact eigenvalues near index `near`.
+fn cutoff_between(exact: &[f64], near: usize) -> (f64, usize) {
+    let mut i = near;
+    while exact[i + 1] - exact[i] < 1e-6 * exact[i] {
+        i += 1;
+    }
+    (lambda_to_hz(0.5 * (exact[i] + exact[i + 1])), i + 1)
+}
+
+#[test]
+fn cube_with_degenerate_spectrum_single_slice() {
+    let (k, m, exact) = pencil_3d([9, 9, 9], true, 1e5);
+    let (fc, count) = cutoff_between(&exact, 60);
+    let opts = EigenOptions {
+        block_size: 8,
+        ..Default::default()
+    };
+    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: fc }, &opts).unwrap();
+    assert_eq!(modes.sturm_count, Some(count));
+    assert_spectrum(&modes.eigenvalues, &exact[..count], 1e-9);
+    assert!(modes.stats.max_relative_residual < 1e-8, "{:?}", modes.stats);
+}
+
+#[test]
+fn cube_spectrum_slicing_many_shifts() {
+    // 1331 DOFs, ~400 modes below the cutoff, slices of 60: forces many shifts.
+    let (k, m, exact) = pencil_3d([12, 12, 12], true, 1e5);
+    let (fc, count) = cutoff_between(&exact, 400);
+    let opts = EigenOptions {
+        block_size: 8,
+        slice_modes: 60,
+        ..Default::default()
+    };
+    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: fc }, &opts).unwrap();
+    assert!(modes.stats.shifts_hz.len() >= 4, "expected slicing, got {:?}", modes.stats.shifts_hz);
+    assert_eq!(modes.sturm_count, Some(count));
+    assert_spectrum(&modes.eigenvalues, &exact[..count], 1e-9);
+    // M-orthonormality across slices.
+    let x = &modes.shapes;
+    let mut mx = faer::Mat::<f64>::zeros(x.nrows(), x.ncols());
+    faer::sparse::linalg::matmul::sparse_dense_matmul(mx.as_mut(), faer::Accum::Replace, m.as_ref(), x.as_ref(), 1.0, faer::Par::Seq);
+    let g = x.transpose() * &mx;
+    for i in 0..g.nrows() {
+        for j in 0..g.ncols() {
+            let want = if i == j { 1.0 } else { 0.0 };
+            assert!((g[(i, j)] - want).abs() < 1e-8, "XtMX[{i},{j}] = {}", g[(i, j)]);
+        }
+    }
+}
+
+#[test]
+fn paired_spectrum_with_small_blocks() {
+    // nx = ny != nz: exact pairs, found with block size 2 and slicing.
+    let (k, m, exact) = pencil_3d([10, 10, 7], true, 1e5);
+    let (fc, count) = cutoff_between(&exact, 120);
+    let opts = EigenOptions {
+        block_size: 2,
+        slice_modes: 40,
+        ..Default::default()
+    };
+    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: fc }, &opts).unwrap();
+    assert_spectrum(&modes.eigenvalues, &exact[..count], 1e-9);
+}
+
+#[test]
+fn free_free_lowest_count() {
+    // Neumann grid: one zero eigenvalue (the scalar "rigid mode").
+    let (k, m, exact) = pencil_3d([8, 8, 6], false, 1e5);
+    let opts = EigenOptions::default();
+    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::Lowest { count: 40 }, &opts).unwrap();
+    assert_eq!(modes.len(), 40);
+    assert!(modes.eigenvalues[0].abs() < 1e-8 * exact[1], "zero mode: {}", modes.eigenvalues[0]);
+    assert_spectrum(&modes.eigenvalues[1..], &exact[1..40], 1e-9);
+    // Many more than one slice holds.
+    let opts = EigenOptions {
+        slice_modes: 30,
+        block_size: 6,
+        ..Default::default()
+    };
+    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::Lowest { count: 150 }, &opts).unwrap();
+    assert_eq!(modes.len(), 150);
+    assert_spectrum(&modes.eigenvalues[1..], &exact[1..150], 1e-9);
+}
+
+#[test]
+fn whole_spectrum_of_a_tiny_pencil() {
+    // n = 64: the Krylov space is exhausted; every eigenvalue must still come out.
+    let (k, m, exact) = pencil_3d([5, 5, 5], true, 1.0);
+    let fc = lambda_to_hz(exact.last().unwrap() * 1.01);
+    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: fc }, &EigenOptions::default()).unwrap();
+    assert_eq!(modes.sturm_count, Some(64));
+    assert_spectrum(&modes.eigenvalues, &exact, 1e-9);
+}
+
+#[test]
+fn no_mode_below_cutoff() {
+    let (k, m, exact) = pencil_3d([6, 6, 6], true, 1e5);
+    let fc = lambda_to_hz(0.5 * exact[0]);
+    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: fc }, &EigenOptions::default()).unwrap();
+    assert_eq!(modes.sturm_count, Some(0));
+    assert!(modes.is_empty());
+}
+
+#[test]
+fn rejects_bad_options_and_indefinite_stiffness() {
+    let (k, m, exact) = pencil_3d([4, 4, 4], true, 1.0);
+    let bad = EigenOptions {
+        block_size: 0,
+        ..Default::default()
+    };
+    assert!(solve(k.as_ref(), m.as_ref(), ModeSelection::Lowest { count: 3 }, &bad).is_err());
+    let err = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: -1.0 }, &EigenOptions::default())
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("max_hz"), "{err}");
+    let err = solve(k.as_ref(), m.as_ref(), ModeSelection::Lowest { count: 1000 }, &EigenOptions::default())
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("count"), "{err}");
+    // K − 2λ_min M is indefinite: the solver must refuse it.
+    let shift = 2.0 * exact[0];
+    let n = k.nrows();
+    let mut trips = Vec::new();
+    for j in 0..n {
+        for (i, (v, w)) in k.as_ref().row_idx_of_col(j).zip(k.as_ref().val_of_col(j).iter().zip(m.as_ref().val_of_col(j))) {
+            trips.push(Triplet::new(i, j, v - shift * w));
+        }
+    }
+    let kneg = SparseColMat::try_new_from_triplets(n, n, &trips).unwrap();
+    let err = solve(kneg.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: 10.0 }, &EigenOptions::default())
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("negative pivots"), "{err}");
+}
