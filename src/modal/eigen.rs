@@ -399,7 +399,7 @@ impl<'a> Slicer<'a> {
         let b = self.opts.block_size;
         RunConfig {
             block: b,
-            max_basis: (2 * wanted + 4 * b).max(6 * b),
+            max_basis: (2 * wanted + 6 * b).max(12 * b),
             tol: self.opts.tol,
             par: self.opts.par,
             seed: self.opts.seed.wrapping_add(self.run_index.wrapping_mul(0x9e37_79b9_7f4a_7c15)),

@@ -228,6 +228,11 @@ pub(crate) fn run(
                 lower.count,
                 contiguous.len()
             );
+            let mut idx: Vec<usize> = (0..q).collect();
+            idx.sort_by(|&a, &b| theta[b].abs().total_cmp(&theta[a].abs()));
+            for &i in idx.iter().take(4) {
+                eprintln!("   theta {:e} lam {:e} res/theta {:e}", theta[i], lam(i), residual[i] / theta[i].abs());
+            }
         }
         if done || full {
             let mut sel: Vec<usize> = (0..q)
