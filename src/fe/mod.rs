@@ -10,6 +10,7 @@ pub mod element;
 pub mod material;
 pub mod quadrature;
 
+pub use assembly::{AssemblyPlan, DofMap, StiffnessMass, assemble, write_matrix_market};
 pub use material::Material;
 
 /// Errors of the finite-element stage.

@@ -399,7 +399,7 @@ impl<'a> Slicer<'a> {
         let b = self.opts.block_size;
         RunConfig {
             block: b,
-            max_basis: (2 * wanted + 6 * b).max(12 * b),
+            max_basis: (3 * wanted + 8 * b).max(16 * b),
             tol: self.opts.tol,
             par: self.opts.par,
             seed: self.opts.seed.wrapping_add(self.run_index.wrapping_mul(0x9e37_79b9_7f4a_7c15)),
@@ -541,8 +541,18 @@ impl<'a> Slicer<'a> {
     ) -> Result<(), EigenError> {
         let cfg = self.config(wanted);
         let n = self.k.nrows();
-        let nl = self.found.len();
-        let x = Mat::<f64>::from_fn(n, nl, |i, j| self.found[j].vector[i]);
+        // Lock the accepted modes above the lower bound (so none is found twice) and those in a
+        // band below it as wide as (bound, σ]: they would otherwise converge again and waste
+        // basis. Modes further down have |θ| below half that of any wanted one; they are not
+        // locked (the deflation cost grows with the count) and any copy of them that converges
+        // falls below the bound, where nothing is accepted.
+        let sigma = fac.sigma;
+        let band = (sigma - lower.lower).max(0.25 * sigma.abs());
+        let lock: Vec<usize> = (0..self.found.len())
+            .filter(|&j| self.found[j].lambda > lower.lower - band)
+            .collect();
+        let nl = lock.len();
+        let x = Mat::<f64>::from_fn(n, nl, |i, j| self.found[lock[j]].vector[i]);
         let mut mx = Mat::<f64>::zeros(n, nl);
         if nl > 0 {
             sparse_dense_matmul(mx.as_mut(), Accum::Replace, self.m, x.as_ref(), 1.0, self.opts.par);
@@ -554,16 +564,22 @@ impl<'a> Slicer<'a> {
         let t0 = Instant::now();
         let res = lanczos::run(fac, self.m, locked, lower, upper, cfg)?;
         let before = self.found.len();
-        for p in res.pairs {
-            if p.lambda > lower.lower && p.lambda < limit {
-                self.found.push(p);
-            }
+        let pairs: Vec<RitzPair> = res
+            .pairs
+            .into_iter()
+            .filter(|p| p.lambda > lower.lower && p.lambda < limit)
+            .collect();
+        let (pairs, worst) = self.rayleigh_refine(pairs);
+        if worst > 0.0 {
+            self.say(format!("  Rayleigh quotients moved the Ritz values by up to {worst:.1e} (relative)"));
         }
+        // The refined value decides on which side of the checkpoints a mode counts.
+        self.found.extend(pairs.into_iter().filter(|p| p.lambda > lower.lower && p.lambda < limit));
         self.stats.shifts_hz.push(shift_hz(fac.sigma));
         self.stats.lanczos_steps += res.steps;
         self.stats.max_basis = self.stats.max_basis.max(res.basis);
         self.say(format!(
-            "  Lanczos at {:.3} Hz: {} steps, basis {}, {} new modes ({} in all){} ({:.2} s)",
+            "  Lanczos at {:.3} Hz: {} steps, basis {}, {nl} locked, {} new modes ({} in all){} ({:.2} s)",
             shift_hz(fac.sigma),
             res.steps,
             res.basis,
@@ -573,6 +589,36 @@ impl<'a> Slicer<'a> {
             t0.elapsed().as_secs_f64()
         ));
         Ok(())
+    }
+
+    /// Replaces each Ritz value by the Rayleigh quotient xᵀKx / xᵀMx of its vector.
+    ///
+    /// The Ritz value σ + 1/θ carries the rounding of the shift-invert operator, which grows
+    /// with the distance from σ (and for rigid modes with |σ|); the Rayleigh quotient is
+    /// accurate to the square of the vector's error. Returns the largest relative change.
+    fn rayleigh_refine(&self, mut pairs: Vec<RitzPair>) -> (Vec<RitzPair>, f64) {
+        let n = self.k.nrows();
+        let kk = pairs.len();
+        if kk == 0 {
+            return (pairs, 0.0);
+        }
+        let x = Mat::<f64>::from_fn(n, kk, |i, j| pairs[j].vector[i]);
+        let mut kx = Mat::<f64>::zeros(n, kk);
+        let mut mx = Mat::<f64>::zeros(n, kk);
+        sparse_dense_matmul(kx.as_mut(), Accum::Replace, self.k, x.as_ref(), 1.0, self.opts.par);
+        sparse_dense_matmul(mx.as_mut(), Accum::Replace, self.m, x.as_ref(), 1.0, self.opts.par);
+        let mut worst = 0.0f64;
+        for (j, p) in pairs.iter_mut().enumerate() {
+            let xkx: f64 = (0..n).map(|i| x[(i, j)] * kx[(i, j)]).sum();
+            let xmx: f64 = (0..n).map(|i| x[(i, j)] * mx[(i, j)]).sum();
+            let rq = xkx / xmx;
+            let scale = p.lambda.abs().max(rq.abs()).max(f64::MIN_POSITIVE);
+            worst = worst.max((rq - p.lambda).abs() / scale);
+            p.lambda = rq;
+            let inv = 1.0 / xmx.sqrt();
+            p.vector.iter_mut().for_each(|v| *v *= inv);
+        }
+        (pairs, worst)
     }
 
     fn check_count(&self, lambda_c: f64, nu_c: usize) -> Result<(), EigenError> {

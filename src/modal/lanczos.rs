@@ -123,7 +123,10 @@ pub(crate) fn run(
 
         // W = Op V_j = (K − σM)⁻¹ (M V_j).
         let mut w = mv.as_ref().subcols(p, bj).to_owned();
+        let t_solve = std::time::Instant::now();
         fac.solve_in_place(w.as_mut(), par);
+        let t_solve = t_solve.elapsed().as_secs_f64();
+        let t_orth = std::time::Instant::now();
         let mut mw = Mat::<f64>::zeros(n, bj);
         sparse_dense_matmul(mw.as_mut(), Accum::Replace, m, w.as_ref(), 1.0, par);
 
@@ -177,6 +180,8 @@ pub(crate) fn run(
         }
 
         // Rayleigh–Ritz on T[0..q, 0..q] and the convergence tests.
+        let t_orth = t_orth.elapsed().as_secs_f64();
+        let t_ritz = std::time::Instant::now();
         let tq = t.as_ref().submatrix(0, 0, q, q).to_owned();
         let evd = tq.self_adjoint_eigen(Side::Lower).map_err(|e| EigenError::Dense(format!("{e:?}")))?;
         let theta: Vec<f64> = evd.S().column_vector().iter().copied().collect();
@@ -223,10 +228,11 @@ pub(crate) fn run(
         if std::env::var_os("MODALFLEX_DEBUG_STEPS").is_some() {
             let nconv = converged.iter().filter(|&&c| c).count();
             eprintln!(
-                "step {steps} q {q} sigma {sigma:e} conv {nconv} lower {}/{} upper {} ok {upper_ok}",
+                "step {steps} q {q} sigma {sigma:e} conv {nconv} lower {}/{} upper {} ok {upper_ok} solve {t_solve:.3} orth {t_orth:.3} ritz {:.3}",
                 lower_hits.len(),
                 lower.count,
-                contiguous.len()
+                contiguous.len(),
+                t_ritz.elapsed().as_secs_f64()
             );
             let mut idx: Vec<usize> = (0..q).collect();
             idx.sort_by(|&a, &b| theta[b].abs().total_cmp(&theta[a].abs()));

@@ -1,12 +1,241 @@
-//! `modalflex modes ...` (stub, to be written).
+//! `modalflex modes MESH.msh ...`: read a mesh, assemble K and M, compute every mode below a
+//! cutoff (or the N lowest) with the inertia proof, print a table and write what was asked.
+//!
+//! Everything that can fail on bad input (mesh file, set names, material, solver options) is
+//! checked before the first output file is written; every output is written atomically.
+use anyhow::{Context, bail};
 use clap::Args;
+use modalflex::fe::{AssemblyPlan, DofMap, Material, element::mesh_volume, write_matrix_market};
+use modalflex::mesh::{TetMesh, gmsh, vtk};
+use modalflex::modal::eigen::{self, EigenOptions, ModeSelection, Modes};
+use serde_json::json;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
 
+/// Arguments of `modalflex modes` (SI units; frequencies in Hz).
 #[derive(Args)]
 pub struct ModesArgs {
-    /// Mesh file.
-    pub mesh: std::path::PathBuf,
+    /// Gmsh MSH file (4.1 or 2.2 ASCII) with Tet4 or Tet10 volumes.
+    pub mesh: PathBuf,
+    /// Young's modulus E (Pa). The default is a soft-tissue value.
+    #[arg(long, default_value_t = 1.0e6)]
+    pub youngs: f64,
+    /// Poisson's ratio ν (−1 < ν < 0.5).
+    #[arg(long, default_value_t = 0.45)]
+    pub poisson: f64,
+    /// Density ρ (kg/m³).
+    #[arg(long, default_value_t = 1050.0)]
+    pub density: f64,
+    /// Clamp every node of this named node set (physical group); repeat for several sets.
+    /// Without --fix the body is free-free (six rigid modes at ~0 Hz).
+    #[arg(long = "fix", value_name = "SET")]
+    pub fix: Vec<String>,
+    /// Every mode below this frequency (Hz), proved complete by an inertia count.
+    /// The default when neither --max-freq nor --count is given: 1500 Hz.
+    #[arg(long, conflicts_with = "count")]
+    pub max_freq: Option<f64>,
+    /// The N lowest modes instead of a cutoff.
+    #[arg(long)]
+    pub count: Option<usize>,
+    /// Write a JSON summary (frequencies, inertia count, timings) to this file.
+    #[arg(long, value_name = "OUT.json")]
+    pub json: Option<PathBuf>,
+    /// Write K.mtx and M.mtx (Matrix Market, free DOFs) and dofs.csv into this directory.
+    #[arg(long, value_name = "DIR")]
+    pub export_matrices: Option<PathBuf>,
+    /// Write the mesh with mode shapes as point data (ParaView VTU).
+    #[arg(long, value_name = "OUT.vtu")]
+    pub vtu: Option<PathBuf>,
+    /// Number of lowest modes written to --vtu (all when larger than the number found).
+    #[arg(long, default_value_t = 30)]
+    pub vtu_modes: usize,
+    /// Lanczos block size.
+    #[arg(long, default_value_t = EigenOptions::default().block_size)]
+    pub block_size: usize,
+    /// Target number of new modes per shift when many modes are wanted (spectrum slicing).
+    #[arg(long, default_value_t = EigenOptions::default().slice_modes)]
+    pub slice_modes: usize,
+    /// Lanczos convergence tolerance on the relative Ritz residual.
+    #[arg(long, default_value_t = EigenOptions::default().tol)]
+    pub tol: f64,
+    /// Do not print the table of modes (the summary line is still printed).
+    #[arg(long)]
+    pub quiet: bool,
 }
 
-pub fn run(_a: ModesArgs) -> anyhow::Result<()> {
-    anyhow::bail!("not yet implemented")
+/// Runs the command.
+pub fn run(a: ModesArgs) -> anyhow::Result<()> {
+    // Options first, so that a typo costs no assembly.
+    let material = Material::new(a.youngs, a.poisson, a.density)
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .context("invalid material (--youngs, --poisson, --density)")?;
+    let selection = match (a.max_freq, a.count) {
+        (_, Some(0)) => bail!("--count must be at least 1"),
+        (_, Some(n)) => ModeSelection::Lowest { count: n },
+        (Some(f), None) if !(f.is_finite() && f > 0.0) => {
+            bail!("--max-freq must be a positive number of Hz, got {f}")
+        }
+        (Some(f), None) => ModeSelection::BelowFrequency { max_hz: f },
+        (None, None) => ModeSelection::BelowFrequency { max_hz: 1500.0 },
+    };
+    if a.block_size == 0 {
+        bail!("--block-size must be at least 1");
+    }
+    if a.slice_modes < 2 {
+        bail!("--slice-modes must be at least 2");
+    }
+    for out in [&a.json, &a.vtu].into_iter().flatten() {
+        check_parent(out)?;
+    }
+
+    let progress = |msg: &str| eprintln!("{msg}");
+    let t0 = Instant::now();
+    progress(&format!("reading {}", a.mesh.display()));
+    let mesh = gmsh::read_msh(&a.mesh).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let t_read = t0.elapsed().as_secs_f64();
+
+    let names: Vec<&str> = a.fix.iter().map(String::as_str).collect();
+    let dofmap = DofMap::fixing_sets(&mesh, &names)
+        .map_err(|e| anyhow::anyhow!("{e}"))
+        .with_context(|| format!("--fix in {}", a.mesh.display()))?;
+    if dofmap.n_free() == 0 {
+        bail!("--fix {} fixes every node of {}: no free DOF left", a.fix.join(" --fix "), a.mesh.display());
+    }
+    if let ModeSelection::Lowest { count } = selection
+        && count > dofmap.n_free()
+    {
+        bail!("--count {count} exceeds the {} free DOFs of the model", dofmap.n_free());
+    }
+    let volume = mesh_volume(&mesh).map_err(|e| anyhow::anyhow!("{e}"))?;
+    progress(&format!(
+        "{} nodes, {} {:?} elements, {} free DOFs, volume {:.6e} m^3, mass {:.6e} kg",
+        mesh.n_nodes(),
+        mesh.n_elements(),
+        mesh.order,
+        dofmap.n_free(),
+        volume,
+        volume * material.density
+    ));
+
+    let t1 = Instant::now();
+    let plan = AssemblyPlan::new(&mesh, &dofmap).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (k, m) = plan.assemble(&material).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let t_assemble = t1.elapsed().as_secs_f64();
+    progress(&format!("assembled K and M: {} non-zeros each ({t_assemble:.2} s)", plan.nnz()));
+
+    let opts = EigenOptions {
+        block_size: a.block_size,
+        slice_modes: a.slice_modes,
+        tol: a.tol,
+        progress: Some(Arc::new(|msg: &str| eprintln!("{msg}"))),
+        ..Default::default()
+    };
+    let t2 = Instant::now();
+    let modes = eigen::solve(k.as_ref(), m.as_ref(), selection, &opts)
+        .with_context(|| format!("modal analysis of {}", a.mesh.display()))?;
+    let t_eigen = t2.elapsed().as_secs_f64();
+    let freqs = modes.frequencies_hz();
+
+    // Report.
+    let mut out = std::io::stdout().lock();
+    if !a.quiet {
+        writeln!(out, "{:>6}  {:>14}", "mode", "frequency_hz")?;
+        for (i, f) in freqs.iter().enumerate() {
+            writeln!(out, "{:>6}  {:>14.6}", i + 1, f)?;
+        }
+    }
+    match (selection, modes.sturm_count) {
+        (ModeSelection::BelowFrequency { max_hz }, Some(nu)) => writeln!(
+            out,
+            "found {} of {nu} modes below {max_hz} Hz (inertia count); eigen {t_eigen:.2} s, {} shifts, {} factorisations, max relative residual {:.1e}",
+            modes.len(),
+            modes.stats.shifts_hz.len(),
+            modes.stats.factorizations,
+            modes.stats.max_relative_residual
+        )?,
+        _ => writeln!(
+            out,
+            "found the {} lowest modes (complete below {:.6} Hz by inertia count); eigen {t_eigen:.2} s, max relative residual {:.1e}",
+            modes.len(),
+            modes.verified_below_hz,
+            modes.stats.max_relative_residual
+        )?,
+    }
+    drop(out);
+
+    // Outputs (each atomic).
+    if let Some(dir) = &a.export_matrices {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create directory {}", dir.display()))?;
+        write_matrix_market(k.as_ref(), &dir.join("K.mtx")).map_err(|e| anyhow::anyhow!("{e}"))?;
+        write_matrix_market(m.as_ref(), &dir.join("M.mtx")).map_err(|e| anyhow::anyhow!("{e}"))?;
+        dofmap.write_csv(&dir.join("dofs.csv")).map_err(|e| anyhow::anyhow!("{e}"))?;
+        eprintln!("wrote {}/K.mtx, M.mtx, dofs.csv", dir.display());
+    }
+    if let Some(path) = &a.vtu {
+        write_mode_shapes(&mesh, &dofmap, &modes, a.vtu_modes, path)?;
+        eprintln!("wrote {}", path.display());
+    }
+    if let Some(path) = &a.json {
+        let doc = json!({
+            "mesh": a.mesh.display().to_string(),
+            "element_order": match mesh.order { modalflex::mesh::ElementOrder::Tet4 => 1, modalflex::mesh::ElementOrder::Tet10 => 2 },
+            "nodes": mesh.n_nodes(),
+            "elements": mesh.n_elements(),
+            "dofs": dofmap.n_free(),
+            "fixed_sets": a.fix,
+            "material": {
+                "youngs_modulus_pa": material.youngs_modulus,
+                "poisson_ratio": material.poisson_ratio,
+                "density_kg_m3": material.density,
+            },
+            "volume_m3": volume,
+            "mass_kg": volume * material.density,
+            "max_freq_hz": match selection { ModeSelection::BelowFrequency { max_hz } => Some(max_hz), _ => None },
+            "count": match selection { ModeSelection::Lowest { count } => Some(count), _ => None },
+            "frequencies_hz": freqs,
+            "sturm_count": modes.sturm_count,
+            "verified_below_hz": modes.verified_below_hz,
+            "timing_s": { "read": t_read, "assemble": t_assemble, "eigen": t_eigen },
+            "eigen": modes.stats,
+        });
+        let text = serde_json::to_string_pretty(&doc)? + "\n";
+        modalflex::io::write_string_atomic(path, &text).map_err(|e| anyhow::anyhow!("{e}"))?;
+        eprintln!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+/// The directory an output goes to must exist (checked before any work is done).
+fn check_parent(path: &Path) -> anyhow::Result<()> {
+    let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if !parent.is_dir() {
+        bail!("cannot write {}: directory {} does not exist", path.display(), parent.display());
+    }
+    Ok(())
+}
+
+/// Writes the mesh with the `limit` lowest mode shapes (full nodal vectors, fixed nodes 0,
+/// M-normalised: 1/√kg) as VTU point data named "mode N (F Hz)".
+fn write_mode_shapes(mesh: &TetMesh, dofmap: &DofMap, modes: &Modes, limit: usize, path: &Path) -> anyhow::Result<()> {
+    let freqs = modes.frequencies_hz();
+    let count = modes.len().min(limit);
+    let mut names = Vec::with_capacity(count);
+    let mut fields = Vec::with_capacity(count);
+    for j in 0..count {
+        let col: Vec<f64> = modes.shapes.col(j).iter().copied().collect();
+        fields.push(dofmap.to_full(&col).map_err(|e| anyhow::anyhow!("{e}"))?);
+        names.push(format!("mode {} ({:.3} Hz)", j + 1, freqs[j]));
+    }
+    let data: Vec<vtk::PointData<'_>> = names
+        .iter()
+        .zip(&fields)
+        .map(|(n, f)| vtk::PointData::new(n, 3, f))
+        .collect();
+    vtk::write_vtu(mesh, &data, path).map_err(|e| anyhow::anyhow!("{e}"))?;
+    if modes.len() > count {
+        eprintln!("--vtu holds the {count} lowest of {} modes (--vtu-modes)", modes.len());
+    }
+    Ok(())
 }

@@ -1,0 +1,243 @@
+//! The whole chain mesh → assembly → complete eigen solution on real FE pencils, checked
+//! against references that share none of the eigen code: closed-form beam and shaft
+//! frequencies, and a dense generalised eigen solve (Cholesky reduction, faer's dense EVD).
+
+use faer::sparse::SparseColMat;
+use faer::{Mat, Side};
+use modalflex::fe::{DofMap, Material, assemble};
+use modalflex::mesh::generate::{TubeSpec, tube};
+use modalflex::mesh::gmsh::read_msh;
+use modalflex::mesh::{ElementOrder, TetMesh};
+use modalflex::modal::eigen::{EigenOptions, ModeSelection, Modes, hz_to_lambda, lambda_to_hz, solve};
+use std::f64::consts::PI;
+use std::path::PathBuf;
+
+const STEEL: (f64, f64, f64) = (210e9, 0.3, 7850.0);
+
+fn steel_tube(length: f64, size: f64, order: ElementOrder) -> TetMesh {
+    tube(&TubeSpec {
+        outer_diameter: 0.018,
+        inner_diameter: 0.008,
+        length,
+        size,
+        order,
+    })
+    .unwrap()
+}
+
+/// Clamps the nodes on z = 0 (the tube's `ends` set holds both ends).
+fn clamp_base(mesh: &TetMesh) -> DofMap {
+    let base: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.nodes[i][2].abs() < 1e-9).collect();
+    assert!(!base.is_empty());
+    DofMap::fixing_nodes(mesh.n_nodes(), &base).unwrap()
+}
+
+fn modes_of(mesh: &TetMesh, dm: &DofMap, mat: &Material, sel: ModeSelection, opts: &EigenOptions) -> Modes {
+    let (k, m) = assemble(mesh, mat, dm).unwrap();
+    solve(k.as_ref(), m.as_ref(), sel, opts).unwrap()
+}
+
+/// Fraction of the (nodal, unweighted) displacement of a mode that is circumferential.
+fn torsional_fraction(mesh: &TetMesh, dm: &DofMap, modes: &Modes, j: usize) -> f64 {
+    let col: Vec<f64> = modes.shapes.col(j).iter().copied().collect();
+    let full = dm.to_full(&col).unwrap();
+    let (mut tang, mut all) = (0.0, 0.0);
+    for (i, p) in mesh.nodes.iter().enumerate() {
+        let r = (p[0] * p[0] + p[1] * p[1]).sqrt();
+        let u = [full[3 * i], full[3 * i + 1], full[3 * i + 2]];
+        let ut = (-p[1] * u[0] + p[0] * u[1]) / r;
+        tang += ut * ut;
+        all += u[0] * u[0] + u[1] * u[1] + u[2] * u[2];
+    }
+    tang / all
+}
+
+/// Euler–Bernoulli cantilever, first bending frequency (Hz): (β₁L)²/(2πL²)·√(EI/ρA).
+fn beam_first_bending_hz(e: f64, rho: f64, length: f64) -> f64 {
+    let (d, di) = (0.018f64, 0.008f64);
+    let i = PI / 64.0 * (d.powi(4) - di.powi(4));
+    let a = PI / 4.0 * (d * d - di * di);
+    let beta_l = 1.875_104_068_711_961_f64;
+    beta_l * beta_l / (2.0 * PI * length * length) * (e * i / (rho * a)).sqrt()
+}
+
+#[test]
+fn clamped_steel_tube_matches_torsion_and_bending_theory() {
+    let length = 0.2;
+    let mesh = steel_tube(length, 0.003, ElementOrder::Tet10);
+    let dm = clamp_base(&mesh);
+    let (e, nu, rho) = STEEL;
+    let mat = Material::new(e, nu, rho).unwrap();
+    let g = e / (2.0 * (1.0 + nu));
+    let f_torsion = (g / rho).sqrt() / (4.0 * length);
+    let f_bend = beam_first_bending_hz(e, rho, length);
+    let modes = modes_of(&mesh, &dm, &mat, ModeSelection::BelowFrequency { max_hz: 1.1 * f_torsion }, &EigenOptions::default());
+    let f = modes.frequencies_hz();
+    assert_eq!(modes.sturm_count, Some(f.len()));
+    // The first bending pair: two equal frequencies (axisymmetry) within 2 % of beam theory.
+    let pair_split = (f[1] - f[0]) / f[0];
+    assert!(pair_split < 1e-6, "bending pair split {pair_split:e}: {f:?}");
+    for fb in &f[..2] {
+        let err = (fb - f_bend) / f_bend;
+        assert!(err.abs() < 0.02, "bending {fb} Hz vs beam theory {f_bend} Hz: {:.3} %", 100.0 * err);
+    }
+    // The first torsional mode, identified by its shape, within 0.5 % of (1/4L)√(G/ρ).
+    let j = (0..f.len())
+        .find(|&j| torsional_fraction(&mesh, &dm, &modes, j) > 0.9)
+        .expect("a torsional mode below 1.1 × the shaft frequency");
+    let err = (f[j] - f_torsion) / f_torsion;
+    assert!(err.abs() < 0.005, "torsion {} Hz vs {f_torsion} Hz: {:.3} %", f[j], 100.0 * err);
+    eprintln!(
+        "Tet10 steel tube: bending {:.2} Hz (beam {f_bend:.2}), torsion {:.2} Hz (shaft {f_torsion:.2}), mode {}",
+        f[0],
+        f[j],
+        j + 1
+    );
+}
+
+#[test]
+fn tet4_locks_at_nearly_incompressible_and_tet10_converges() {
+    // A short, stubby tube keeps this quick; the beam formula is only used as a scale.
+    let length = 0.1;
+    let (e, nu, rho) = (1e6, 0.49, 1050.0);
+    let mat = Material::new(e, nu, rho).unwrap();
+    let first = |size: f64, order: ElementOrder| -> f64 {
+        let mesh = steel_tube(length, size, order);
+        let dm = clamp_base(&mesh);
+        let modes = modes_of(&mesh, &dm, &mat, ModeSelection::Lowest { count: 1 }, &EigenOptions::default());
+        modes.frequencies_hz()[0]
+    };
+    let tet10_coarse = first(0.004, ElementOrder::Tet10);
+    let tet10_fine = first(0.0025, ElementOrder::Tet10);
+    let tet4_coarse = first(0.004, ElementOrder::Tet4);
+    let tet4_fine = first(0.0025, ElementOrder::Tet4);
+    let beam = beam_first_bending_hz(e, rho, length);
+    eprintln!(
+        "nu = 0.49 first bending: Tet10 {tet10_coarse:.3} -> {tet10_fine:.3} Hz, Tet4 {tet4_coarse:.3} -> {tet4_fine:.3} Hz, beam {beam:.3} Hz"
+    );
+    // Tet10 converges from above (a conforming displacement method) and changes by less
+    // than 1.5 % under refinement; the stubby tube sits a little below Euler–Bernoulli
+    // theory, as shear deformation and rotary inertia predict.
+    assert!(tet10_fine < tet10_coarse);
+    assert!((tet10_coarse - tet10_fine) / tet10_fine < 0.015);
+    assert!(((tet10_fine - beam) / beam).abs() < 0.02);
+    // Tet4 is far too stiff at ν = 0.49 (volumetric locking) even when refined.
+    assert!(tet4_coarse > 1.3 * tet10_fine, "Tet4 {tet4_coarse} vs Tet10 {tet10_fine}");
+    assert!(tet4_fine > 1.2 * tet10_fine, "Tet4 fine {tet4_fine} vs Tet10 {tet10_fine}");
+    assert!(tet4_fine < tet4_coarse, "refinement should relax Tet4 locking a little");
+}
+
+/// Dense reference: all eigenpairs of K x = λ M x by Cholesky reduction C = L⁻¹ K L⁻ᵀ.
+fn dense_eigenvalues(k: &SparseColMat<usize, f64>, m: &SparseColMat<usize, f64>) -> Vec<f64> {
+    let kd: Mat<f64> = k.as_ref().to_dense();
+    let md: Mat<f64> = m.as_ref().to_dense();
+    let llt = md.llt(Side::Lower).unwrap();
+    let l = llt.L();
+    let mut c = kd.clone();
+    l.solve_lower_triangular_in_place(c.as_mut());
+    let mut c = c.transpose().to_owned();
+    l.solve_lower_triangular_in_place(c.as_mut());
+    let c = Mat::<f64>::from_fn(c.nrows(), c.ncols(), |i, j| 0.5 * (c[(i, j)] + c[(j, i)]));
+    c.self_adjoint_eigenvalues(Side::Lower).unwrap()
+}
+
+#[test]
+fn lanczos_equals_a_dense_solve_on_a_small_tube() {
+    let mesh = tube(&TubeSpec {
+        outer_diameter: 0.018,
+        inner_diameter: 0.008,
+        length: 0.025,
+        size: 0.005,
+        order: ElementOrder::Tet10,
+    })
+    .unwrap();
+    let dm = DofMap::fixing_sets(&mesh, &["bore"]).unwrap();
+    let mat = Material::new(1e6, 0.45, 1050.0).unwrap();
+    let (k, m) = assemble(&mesh, &mat, &dm).unwrap();
+    let n = k.nrows();
+    assert!(n > 300 && n < 2500, "{n} DOFs");
+    let dense = dense_eigenvalues(&k, &m);
+    // A cutoff between two distinct dense eigenvalues that keeps about 40 % of the spectrum,
+    // with small slices so that several shifts are used.
+    let mut i = (0.4 * n as f64) as usize;
+    while (dense[i + 1] - dense[i]) < 1e-6 * dense[i] {
+        i += 1;
+    }
+    let f_cut = lambda_to_hz(0.5 * (dense[i] + dense[i + 1]));
+    let opts = EigenOptions {
+        block_size: 8,
+        slice_modes: 60,
+        ..Default::default()
+    };
+    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: f_cut }, &opts).unwrap();
+    assert_eq!(modes.sturm_count, Some(i + 1), "inertia count vs dense");
+    assert_eq!(modes.len(), i + 1, "modes found vs dense");
+    assert!(modes.stats.shifts_hz.len() >= 3, "{:?}", modes.stats.shifts_hz);
+    for (j, (l, d)) in modes.eigenvalues.iter().zip(&dense).enumerate() {
+        let err = (l - d).abs() / d;
+        assert!(err < 1e-8, "mode {j}: Lanczos {l:e}, dense {d:e}, rel err {err:e}");
+    }
+    // The same pencil by count.
+    let lowest = solve(k.as_ref(), m.as_ref(), ModeSelection::Lowest { count: 25 }, &opts).unwrap();
+    for (l, d) in lowest.eigenvalues.iter().zip(&dense[..25]) {
+        assert!((l - d).abs() / d < 1e-8);
+    }
+    assert!(hz_to_lambda(lowest.verified_below_hz) > dense[24]);
+}
+
+#[test]
+fn free_free_tube_has_six_rigid_modes() {
+    let mesh = tube(&TubeSpec {
+        outer_diameter: 0.018,
+        inner_diameter: 0.008,
+        length: 0.025,
+        size: 0.004,
+        order: ElementOrder::Tet10,
+    })
+    .unwrap();
+    let dm = DofMap::all_free(mesh.n_nodes());
+    let mat = Material::new(1e6, 0.45, 1050.0).unwrap();
+    let (k, m) = assemble(&mesh, &mat, &dm).unwrap();
+    let dense = dense_eigenvalues(&k, &m);
+    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::Lowest { count: 16 }, &EigenOptions::default()).unwrap();
+    let f = modes.frequencies_hz();
+    let f7 = f[6];
+    assert!(f7 > 50.0, "first elastic mode {f7} Hz");
+    for (j, fj) in f[..6].iter().enumerate() {
+        assert!(*fj < 1e-4 * f7, "rigid mode {j}: {fj} Hz vs first elastic {f7} Hz");
+    }
+    for (l, d) in modes.eigenvalues[6..].iter().zip(&dense[6..16]) {
+        assert!((l - d).abs() / d < 1e-8, "{l} vs {d}");
+    }
+    // With a cutoff the six rigid modes are counted by inertia too.
+    let below = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: 0.5 * f7 }, &EigenOptions::default()).unwrap();
+    assert_eq!(below.sturm_count, Some(6));
+    assert_eq!(below.len(), 6);
+}
+
+fn shipped(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("meshes").join(name)
+}
+
+#[test]
+fn msh22_and_msh41_of_one_gmsh_mesh_give_identical_k_and_m() {
+    let a = read_msh(&shipped("gmsh-tube-o2-v41.msh")).unwrap();
+    let b = read_msh(&shipped("gmsh-tube-o2-v22.msh")).unwrap();
+    assert_eq!(a.order, ElementOrder::Tet10);
+    let mat = Material::new(1e6, 0.45, 1050.0).unwrap();
+    let names: Vec<String> = a.node_sets.keys().cloned().collect();
+    assert!(names.iter().any(|s| s == "bore"), "{names:?}");
+    let (ka, ma) = assemble(&a, &mat, &DofMap::fixing_sets(&a, &["bore"]).unwrap()).unwrap();
+    let (kb, mb) = assemble(&b, &mat, &DofMap::fixing_sets(&b, &["bore"]).unwrap()).unwrap();
+    assert_eq!(ka.symbolic().col_ptr(), kb.symbolic().col_ptr());
+    assert_eq!(ka.symbolic().row_idx(), kb.symbolic().row_idx());
+    assert!(ka.val() == kb.val(), "K differs");
+    assert!(ma.val() == mb.val(), "M differs");
+    // And both have the modes of one body.
+    let sel = ModeSelection::Lowest { count: 8 };
+    let fa = solve(ka.as_ref(), ma.as_ref(), sel, &EigenOptions::default()).unwrap().frequencies_hz();
+    let fb = solve(kb.as_ref(), mb.as_ref(), sel, &EigenOptions::default()).unwrap().frequencies_hz();
+    for (x, y) in fa.iter().zip(&fb) {
+        assert!((x - y).abs() <= 1e-9 * x);
+    }
+}
