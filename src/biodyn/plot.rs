@@ -1,0 +1,1 @@
+//! SVG plots of measured vs fitted responses (magnitude and phase over frequency).
