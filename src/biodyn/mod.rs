@@ -88,6 +88,14 @@ pub enum BiodynError {
     /// Inconsistent or invalid data passed through the library API.
     #[error("{0}")]
     InvalidInput(String),
+    /// A plot could not be drawn.
+    #[error("cannot draw plot {path}: {message}")]
+    Plot {
+        /// Destination of the plot.
+        path: PathBuf,
+        /// Drawing error.
+        message: String,
+    },
     /// A numerical failure (singular matrix, failed eigen-solve).
     #[error("numerical failure: {0}")]
     Numerical(String),
