@@ -1,16 +1,20 @@
 //! CSV files of frequency responses and of time signals.
 //!
-//! Response files start with an optional comment line giving kind and units, then a header:
+//! Response files start with an optional comment line naming the kind, then a header row whose
+//! column names carry their units in brackets, then one row per frequency:
 //!
 //! ```text
-//! # kind=apparent_mass; units: freq_hz [Hz], re and im [kg]
-//! freq_hz,re,im
+//! # modalflex frequency response: kind=apparent_mass
+//! freq_hz [Hz],re [kg],im [kg]
 //! 5,0.0712,-0.0031
 //! ```
 //!
-//! or `freq_hz,mag,phase_deg` (magnitude in the unit of the kind, phase in degrees). The layout
-//! is detected from the header; a header token may carry a bracketed unit (`re [kg]`), which is
-//! ignored when matching. Extra columns (e.g. `coherence`) are allowed and ignored on reading.
+//! or `freq_hz [Hz],mag [kg],phase_deg [deg]` (magnitude in the unit of the kind, phase in
+//! degrees). On reading, the layout is detected from the column names (in any order, case
+//! insensitive, units optional: a plain `freq_hz,re,im` is accepted). Units, when present,
+//! are checked: `Hz` for `freq_hz`, `deg` for `phase_deg`, and the value unit (`kg`, `N*s/m`,
+//! `N/m`) selects the kind and must agree with a `kind=` comment. Extra columns (e.g.
+//! `coherence`) are allowed and ignored.
 
 use super::response::{FrequencyResponse, ResponseKind};
 use super::{BiodynError, Result, c64};
@@ -52,10 +56,41 @@ fn column_name(tok: &str) -> String {
     t.trim().to_ascii_lowercase()
 }
 
+/// The bracketed unit of a header token (`re [kg]` → `kg`), if any, trimmed.
+fn column_unit(tok: &str) -> Option<String> {
+    let t = tok.trim();
+    let open = t.find('[')?;
+    let close = t[open..].find(']')? + open;
+    Some(t[open + 1..close].trim().to_string())
+}
+
+/// Normalised spelling of a unit for comparison: lower case, without spaces and the product
+/// signs `*`, `·`, `.` (so `N*s/m`, `N·s/m`, `N s/m` and `Ns/m` all compare equal).
+fn normalise_unit(u: &str) -> String {
+    u.chars()
+        .filter(|c| !matches!(c, ' ' | '*' | '\u{b7}' | '.'))
+        .collect::<String>()
+        .to_ascii_lowercase()
+}
+
+/// The response kind whose SI unit is `unit` (`kg`, `N*s/m`, `N/m`), in any spelling accepted
+/// by [`normalise_unit`].
+fn kind_of_unit(unit: &str) -> Option<ResponseKind> {
+    let u = normalise_unit(unit);
+    [
+        ResponseKind::ApparentMass,
+        ResponseKind::Impedance,
+        ResponseKind::ApparentStiffness,
+    ]
+    .into_iter()
+    .find(|k| normalise_unit(k.unit()) == u)
+}
+
 /// Parsed rows of a CSV table with a header: names and columns, plus the line number of each
 /// row (1-based) for messages.
 struct Table {
     names: Vec<String>,
+    units: Vec<Option<String>>,
     header_line: usize,
     columns: Vec<Vec<f64>>,
     row_lines: Vec<usize>,
@@ -64,6 +99,7 @@ struct Table {
 
 fn parse_table(text: &str, path: &Path) -> Result<Table> {
     let mut names: Option<Vec<String>> = None;
+    let mut units = Vec::new();
     let mut header_line = 0;
     let mut columns: Vec<Vec<f64>> = Vec::new();
     let mut row_lines = Vec::new();
@@ -109,6 +145,7 @@ fn parse_table(text: &str, path: &Path) -> Result<Table> {
                     }
                 }
                 columns = vec![Vec::new(); n.len()];
+                units = fields.iter().map(|t| column_unit(t)).collect();
                 names = Some(n);
                 header_line = line_no;
             }
@@ -155,6 +192,7 @@ fn parse_table(text: &str, path: &Path) -> Result<Table> {
     }
     Ok(Table {
         names,
+        units,
         header_line,
         columns,
         row_lines,
@@ -185,17 +223,87 @@ pub fn parse_response_csv(
             ));
         }
     };
-    let mut kind = default_kind;
+    // Kind: a `kind=` comment, then the unit of the value columns, else the default.
+    let mut comment_kind = None;
     for c in &t.comments {
         if let Some(rest) = c.split("kind=").nth(1) {
             let name: String = rest
                 .chars()
                 .take_while(|ch| ch.is_ascii_alphanumeric() || *ch == '_')
                 .collect();
-            kind = ResponseKind::from_name(&name)
-                .ok_or_else(|| parse_err(path, 1, 1, format!("unknown response kind `{name}`")))?;
+            comment_kind =
+                Some(ResponseKind::from_name(&name).ok_or_else(|| {
+                    parse_err(path, 1, 1, format!("unknown response kind `{name}`"))
+                })?);
         }
     }
+    let unit_err = |col: usize, msg: String| parse_err(path, t.header_line, col + 1, msg);
+    if let Some(u) = &t.units[f]
+        && normalise_unit(u) != "hz"
+    {
+        return Err(unit_err(
+            f,
+            format!("`freq_hz` must be in [Hz], found [{u}]"),
+        ));
+    }
+    let value_cols: Vec<usize> = match layout.0 {
+        CsvLayout::ReIm => vec![layout.1, layout.2],
+        CsvLayout::MagPhase => {
+            if let Some(u) = &t.units[layout.2]
+                && normalise_unit(u) != "deg"
+            {
+                return Err(unit_err(
+                    layout.2,
+                    format!("`phase_deg` must be in [deg], found [{u}]"),
+                ));
+            }
+            vec![layout.1]
+        }
+    };
+    let mut unit_kind: Option<(ResponseKind, usize)> = None;
+    for &c in &value_cols {
+        let Some(u) = &t.units[c] else { continue };
+        let k = kind_of_unit(u).ok_or_else(|| {
+            unit_err(
+                c,
+                format!(
+                    "unknown unit [{u}] of `{}` (expected kg, N*s/m or N/m)",
+                    t.names[c]
+                ),
+            )
+        })?;
+        if let Some((k0, c0)) = unit_kind
+            && k0 != k
+        {
+            return Err(unit_err(
+                c,
+                format!(
+                    "unit [{u}] of `{}` disagrees with [{}] of `{}`",
+                    t.names[c],
+                    k0.unit(),
+                    t.names[c0]
+                ),
+            ));
+        }
+        unit_kind = Some((k, c));
+    }
+    let kind = match (comment_kind, unit_kind) {
+        (Some(a), Some((b, c))) if a != b => {
+            return Err(unit_err(
+                c,
+                format!(
+                    "unit [{}] of `{}` contradicts the comment kind={} (unit {})",
+                    b.unit(),
+                    t.names[c],
+                    a.name(),
+                    a.unit()
+                ),
+            ));
+        }
+        (Some(a), _) => a,
+        (None, Some((b, _))) => b,
+        (None, None) => default_kind,
+    };
     let freqs = &t.columns[f];
     for i in 0..freqs.len() {
         if freqs[i] < 0.0 {
@@ -253,20 +361,14 @@ pub fn format_response_csv(
         }
     }
     let unit = resp.kind().unit();
-    let mut s = String::new();
-    let (header, units) = match layout {
-        CsvLayout::ReIm => ("freq_hz,re,im", format!("re and im [{unit}]")),
-        CsvLayout::MagPhase => (
-            "freq_hz,mag,phase_deg",
-            format!("mag [{unit}], phase_deg [deg]"),
-        ),
+    let header = match layout {
+        CsvLayout::ReIm => format!("freq_hz [Hz],re [{unit}],im [{unit}]"),
+        CsvLayout::MagPhase => format!("freq_hz [Hz],mag [{unit}],phase_deg [deg]"),
     };
-    s.push_str(&format!(
-        "# kind={}; units: freq_hz [Hz], {}\n{}",
-        resp.kind().name(),
-        units,
-        header
-    ));
+    let mut s = format!(
+        "# modalflex frequency response: kind={}\n{header}",
+        resp.kind().name()
+    );
     for (name, _) in extra {
         s.push(',');
         s.push_str(name);
@@ -420,7 +522,7 @@ mod tests {
         // Exact: shortest round-trip float formatting.
         assert_eq!(back, r);
         let txt = format_response_csv(&r, CsvLayout::MagPhase, &[]).unwrap();
-        assert!(txt.contains("freq_hz,mag,phase_deg"));
+        assert!(txt.contains("freq_hz [Hz],mag [N*s/m],phase_deg [deg]"));
         let back = parse_response_csv(&txt, p, ResponseKind::ApparentMass).unwrap();
         assert_eq!(back.kind(), ResponseKind::Impedance);
         for (a, b) in back.values().iter().zip(r.values()) {

@@ -37,16 +37,39 @@
 //! "(1/i)·F" force split is irrelevant for prescribed plate motion: the plate imposes the
 //! motion, the force follows, whatever its distribution over the skin masses.
 //!
-//! # Natural frequencies
+//! # Natural frequencies and Table 1 of the paper
 //! [`PhalanxModel::natural_frequencies_hz`] gives the undamped natural frequencies of the eq. 9
 //! system (free finger, skin masses free, no plate), the eigenvalues of K x = ω² M x. The
 //! frequencies with the skin clamped to a fixed plate are
-//! [`PhalanxModel::clamped_natural_frequencies_hz`]. See the crate tests
-//! `tests/biodyn_phalanx.rs` for the comparison with Table 1 of the paper.
+//! [`PhalanxModel::clamped_natural_frequencies_hz`].
+//!
+//! With the Table 2 parameters and Table 1 lengths (`models/index-finger/*.toml`) the lowest
+//! three free frequencies are, in Hz and as ω = 2πf in rad/s:
+//!
+//! | model     | ours f1, f2, f3 [Hz]   | ours ω1, ω2, ω3 [rad/s]  | Table 1 "Hz"  |
+//! |-----------|------------------------|--------------------------|---------------|
+//! | 1-Phalanx | 7.915, 57.19, 170.66   | 49.73, 359.33, 1072.27   | 49, 359, 1072 |
+//! | 2-Phalanx | 6.435, 65.51, 112.55   | 40.43, 411.61, 707.16    | 40, 425, 591  |
+//! | 3-Phalanx | 4.889, 33.27, 69.60    | 30.72, 209.02, 437.28    | 30, 209, 437  |
+//!
+//! Seven of the nine printed values equal our ω in rad/s truncated to an integer, so the paper
+//! evidently printed √λ (rad/s) under the unit Hz; the true natural frequencies in Hz are 2π
+//! times smaller. That the match is exact to truncation also confirms J = m l²/12 (which the
+//! paper does not state) and the geometry of eq. 10. The 2-Phalanx f2 and f3 are not
+//! reproduced (411.6 and 707.2 rad/s against 425 and 591). We searched for a misprint:
+//! rescaling any single parameter of the 2-Phalanx column (lengths included) by factors
+//! 0.01–100 (801 steps of 10^(1/200)) never reproduces all three values to ±1 rad/s, and of
+//! all exchanges of two parameters of the same unit the closest, k_d ↔ k_m, gives 40.43,
+//! 413.6, 589.8 rad/s. We found no simple
+//! correction and keep the parameters as printed. The tests in `tests/biodyn_phalanx.rs`
+//! check these numbers.
+//!
+//! # Units
+//! The paper writes the rotational damping (cr, eqs. 27 and 29 and Table 2) as "Ns m rad⁻¹";
+//! the unit of a rotational damper is N·m·s/rad, which is what the keys `cr_*` hold.
 
 use super::fit::ResponseModel;
 use super::{BiodynError, Result, c64};
-use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
@@ -666,7 +689,8 @@ impl PhalanxModel {
 
     /// Undamped natural frequencies (Hz, ascending) of the free finger of eq. 9: all DOFs,
     /// skin masses free, no plate. Rigid-body modes cannot occur because the additional body is
-    /// grounded (a zero stiffness parameter can still produce 0 Hz).
+    /// grounded (a zero stiffness parameter can still produce 0 Hz). Table 1 of the paper
+    /// prints 2π times these values (rad/s) as "Hz"; see the module docs.
     pub fn natural_frequencies_hz(&self) -> Result<Vec<f64>> {
         let all: Vec<usize> = (0..self.m.nrows()).collect();
         self.frequencies_of(&all)
@@ -682,6 +706,9 @@ impl PhalanxModel {
     /// frequency (Hz, > 0). See the module docs for the condensation used.
     pub fn apparent_mass(&self, freqs_hz: &[f64]) -> Result<Vec<c64>> {
         let nb = self.bone.len();
+        // Work arrays reused over frequencies: D_bb (row-major) and the right-hand side.
+        let mut dbb = vec![c64::new(0.0, 0.0); nb * nb];
+        let mut rhs = vec![c64::new(0.0, 0.0); nb];
         let mut out = Vec::with_capacity(freqs_hz.len());
         for &f in freqs_hz {
             if !(f.is_finite() && f > 0.0) {
@@ -696,31 +723,84 @@ impl PhalanxModel {
                     omega * self.c[(i, j)],
                 )
             };
-            let dbb = Mat::<c64>::from_fn(nb, nb, |i, j| d(self.bone[i], self.bone[j]));
-            // Right-hand side −D_bs·1 for a unit plate displacement.
-            let rhs = Mat::<c64>::from_fn(nb, 1, |i, _| {
-                -self.skin.iter().map(|&s| d(self.bone[i], s)).sum::<c64>()
-            });
-            let qb = dbb.partial_piv_lu().solve(&rhs);
+            for (i, &bi) in self.bone.iter().enumerate() {
+                for (j, &bj) in self.bone.iter().enumerate() {
+                    dbb[i * nb + j] = d(bi, bj);
+                }
+                // Right-hand side −D_bs·1 for a unit plate displacement.
+                rhs[i] = -self.skin.iter().map(|&s| d(bi, s)).sum::<c64>();
+            }
+            if !solve_in_place(&mut dbb, &mut rhs, nb) {
+                return Err(BiodynError::Numerical(format!(
+                    "singular bone dynamic stiffness at {f} Hz"
+                )));
+            }
             let mut force = c64::new(0.0, 0.0);
             for &s in &self.skin {
                 for &s2 in &self.skin {
                     force += d(s, s2);
                 }
                 for (i, &b) in self.bone.iter().enumerate() {
-                    force += d(s, b) * qb[(i, 0)];
+                    force += d(s, b) * rhs[i];
                 }
             }
             let am = force / (-omega * omega);
             if !(am.re.is_finite() && am.im.is_finite()) {
                 return Err(BiodynError::Numerical(format!(
-                    "singular bone dynamic stiffness at {f} Hz"
+                    "non-finite apparent mass at {f} Hz"
                 )));
             }
             out.push(am);
         }
         Ok(out)
     }
+}
+
+/// Solves the dense complex system A x = b in place (A row-major n×n, overwritten; b becomes
+/// x) by Gaussian elimination with partial pivoting. Returns false if A is singular. The bone
+/// blocks have at most 8 rows, where this is several times faster than a general LU with
+/// allocations; the tests check the result against an independent nalgebra LU.
+fn solve_in_place(a: &mut [c64], b: &mut [c64], n: usize) -> bool {
+    for col in 0..n {
+        let (mut piv, mut best) = (col, 0.0);
+        for r in col..n {
+            let v = a[r * n + col].norm();
+            if v > best {
+                best = v;
+                piv = r;
+            }
+        }
+        if !(best > 0.0 && best.is_finite()) {
+            return false;
+        }
+        if piv != col {
+            for j in 0..n {
+                a.swap(piv * n + j, col * n + j);
+            }
+            b.swap(piv, col);
+        }
+        let inv = c64::new(1.0, 0.0) / a[col * n + col];
+        for r in col + 1..n {
+            let factor = a[r * n + col] * inv;
+            if factor == c64::new(0.0, 0.0) {
+                continue;
+            }
+            for j in col + 1..n {
+                let u = a[col * n + j];
+                a[r * n + j] -= factor * u;
+            }
+            let bc = b[col];
+            b[r] -= factor * bc;
+        }
+    }
+    for col in (0..n).rev() {
+        let mut s = b[col];
+        for j in col + 1..n {
+            s -= a[col * n + j] * b[j];
+        }
+        b[col] = s / a[col * n + col];
+    }
+    true
 }
 
 /// A phalanx model as a [`ResponseModel`] for fitting: `free` parameters are varied, all other

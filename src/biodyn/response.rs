@@ -44,15 +44,34 @@ impl ResponseKind {
         }
     }
 
-    /// Factor g(omega) with value = g · F/x, i.e. the power of jω that maps AS to this kind:
-    /// AS = F/x, Z = F/v = AS/(jω), AM = F/a = AS/(jω)² = −AS/ω².
-    fn from_stiffness_factor(self, omega: f64) -> c64 {
-        let jw = c64::new(0.0, omega);
+    /// Power n of jω with value = (jω)ⁿ · AM: AM = F/a (n = 0), Z = F/v = jω AM (n = 1),
+    /// AS = F/x = (jω)² AM = −ω² AM (n = 2), since v = jω x and a = jω v.
+    fn power_of_jw(self) -> i32 {
         match self {
-            ResponseKind::ApparentStiffness => c64::new(1.0, 0.0),
-            ResponseKind::Impedance => c64::new(1.0, 0.0) / jw,
-            ResponseKind::ApparentMass => c64::new(1.0, 0.0) / (jw * jw),
+            ResponseKind::ApparentMass => 0,
+            ResponseKind::Impedance => 1,
+            ResponseKind::ApparentStiffness => 2,
         }
+    }
+}
+
+/// Phase of `v` in degrees in (−180, 180] (a negative real number with a −0 imaginary part
+/// gives +180, not −180).
+pub fn phase_deg_of(v: c64) -> f64 {
+    let p = v.arg().to_degrees();
+    if p <= -180.0 { p + 360.0 } else { p }
+}
+
+/// Multiplies `v` by (jω)ⁿ for n ∈ {−2, …, 2} component-wise, so that each real and
+/// imaginary part is one product or quotient (n = ±1) or two (n = ±2) of exact inputs.
+fn times_jw_pow(v: c64, omega: f64, n: i32) -> c64 {
+    match n {
+        0 => v,
+        1 => c64::new(-v.im * omega, v.re * omega),
+        -1 => c64::new(v.im / omega, -v.re / omega),
+        2 => c64::new(-v.re * omega * omega, -v.im * omega * omega),
+        -2 => c64::new(-v.re / omega / omega, -v.im / omega / omega),
+        _ => unreachable!("conversion powers lie in -2..=2"),
     }
 }
 
@@ -157,15 +176,17 @@ impl FrequencyResponse {
 
     /// Phases in degrees, in (−180, 180].
     pub fn phase_deg(&self) -> Vec<f64> {
-        self.values.iter().map(|v| v.arg() * 180.0 / PI).collect()
+        self.values.iter().map(|v| phase_deg_of(*v)).collect()
     }
 
-    /// Converts to another kind through the exact relations AS = jω Z = −ω² AM (ω = 2πf).
-    /// Fails if a frequency is 0 Hz and the conversion would divide by ω.
+    /// Converts to another kind through the exact relations Z = jω AM and AS = jω Z = −ω² AM
+    /// (ω = 2πf rad/s), applied component-wise (at most two roundings per part). Fails if a
+    /// frequency is 0 Hz, where the relations are singular.
     pub fn to_kind(&self, kind: ResponseKind) -> Result<Self> {
         if kind == self.kind {
             return Ok(self.clone());
         }
+        let n = kind.power_of_jw() - self.kind.power_of_jw();
         let mut values = Vec::with_capacity(self.len());
         for (f, v) in self.freqs_hz.iter().zip(&self.values) {
             if *f == 0.0 {
@@ -175,11 +196,7 @@ impl FrequencyResponse {
                     kind.name()
                 )));
             }
-            let omega = 2.0 * PI * f;
-            // value_as = value / g_self; result = value_as * g_target.
-            let g_from = self.kind.from_stiffness_factor(omega);
-            let g_to = kind.from_stiffness_factor(omega);
-            values.push(*v * (g_to / g_from));
+            values.push(times_jw_pow(*v, 2.0 * PI * f, n));
         }
         Ok(Self {
             kind,
@@ -291,7 +308,7 @@ impl Envelope {
         for m in measurements {
             for i in 0..n {
                 let v = m.values[i];
-                let (mag, ph) = (v.norm(), v.arg().to_degrees());
+                let (mag, ph) = (v.norm(), phase_deg_of(v));
                 env.min_mag[i] = env.min_mag[i].min(mag);
                 env.max_mag[i] = env.max_mag[i].max(mag);
                 env.min_phase_deg[i] = env.min_phase_deg[i].min(ph);
