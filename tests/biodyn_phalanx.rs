@@ -452,3 +452,22 @@ fn phalanx_cli_writes_csv_and_json() {
     assert!(err.contains("bad.toml:2:") && err.contains("m_d"), "{err}");
     assert!(!out2.exists());
 }
+
+#[test]
+fn parameter_order_follows_eqs_24_to_26() {
+    let eq24 = "m_d m_ds m_a1 k_d kr_dm k_dm kr_a1 k_a1 c_d cr_dm c_dm cr_a1 c_a1";
+    let eq25 = "m_m m_ms m_a2 k_m kr_mp k_mp kr_a2 k_a2 c_m cr_mp c_mp cr_a2 c_a2";
+    let eq26 = "m_p m_ps m_a3 k_p kr_pi k_pi kr_a3 k_a3 c_p cr_pi c_pi cr_a3 c_a3";
+    let distal = "m_d m_ds k_d kr_dm k_dm c_d cr_dm c_dm";
+    let middle = "m_m m_ms k_m kr_mp k_mp c_m cr_mp c_mp";
+    let names = |m: PhalanxCount| m.parameter_names().join(" ");
+    assert_eq!(names(PhalanxCount::One), format!("{eq24} l_d l_a1"));
+    assert_eq!(
+        names(PhalanxCount::Two),
+        format!("{distal} {eq25} l_d l_m l_a2")
+    );
+    assert_eq!(
+        names(PhalanxCount::Three),
+        format!("{distal} {middle} {eq26} l_d l_m l_p l_a3")
+    );
+}

@@ -121,35 +121,33 @@ impl PhalanxCount {
         }
     }
 
-    /// Parameter keys of this model in the order of eqs. 24–26 (cumulative), then the lengths.
+    /// Parameter keys of this model in the order of eqs. 24–26, then the lengths (m): for the
+    /// 1-phalanx model exactly eq. 24; for the 2-phalanx model the distal entries of eq. 24
+    /// (without the `a1` ones) followed by eq. 25; for the 3-phalanx model the distal and
+    /// middle entries followed by eq. 26.
     pub fn parameter_names(self) -> Vec<String> {
         let mut v = Vec::new();
         let a = self.additional();
-        for x in self.phalanges().iter().rev() {
+        let ph = self.phalanges();
+        for (i, x) in ph.iter().rev().enumerate() {
             let j = joint_name(x);
-            for key in [
-                format!("m_{x}"),
-                format!("m_{x}s"),
-                format!("k_{x}"),
-                format!("kr_{j}"),
-                format!("k_{j}"),
-                format!("c_{x}"),
-                format!("cr_{j}"),
-                format!("c_{j}"),
-            ] {
-                v.push(key);
+            // The last (most proximal) phalanx block carries the additional body, eqs. 24–26.
+            let with_a = i + 1 == ph.len();
+            let mut push = |keys: &[String]| v.extend_from_slice(keys);
+            push(&[format!("m_{x}"), format!("m_{x}s")]);
+            if with_a {
+                push(&[format!("m_{a}")]);
+            }
+            push(&[format!("k_{x}"), format!("kr_{j}"), format!("k_{j}")]);
+            if with_a {
+                push(&[format!("kr_{a}"), format!("k_{a}")]);
+            }
+            push(&[format!("c_{x}"), format!("cr_{j}"), format!("c_{j}")]);
+            if with_a {
+                push(&[format!("cr_{a}"), format!("c_{a}")]);
             }
         }
-        for key in [
-            format!("m_{a}"),
-            format!("kr_{a}"),
-            format!("k_{a}"),
-            format!("cr_{a}"),
-            format!("c_{a}"),
-        ] {
-            v.push(key);
-        }
-        for x in self.phalanges().iter().rev() {
+        for x in ph.iter().rev() {
             v.push(format!("l_{x}"));
         }
         v.push(format!("l_{a}"));
