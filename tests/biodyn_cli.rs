@@ -420,6 +420,12 @@ fn h1_cli_bad_input_fails_clearly_and_writes_nothing() {
             vec!["ragged.csv:4:", "expected 3 fields"],
         ),
         (
+            "badfs",
+            good.to_string(),
+            vec!["force", "--fs", "0"],
+            vec!["--fs 0", "positive"],
+        ),
+        (
             "short",
             good.to_string(),
             vec!["force", "--segment", "4096"],

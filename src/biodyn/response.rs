@@ -306,8 +306,7 @@ impl Envelope {
         };
         let mut sum = vec![c64::new(0.0, 0.0); n];
         for m in measurements {
-            for i in 0..n {
-                let v = m.values[i];
+            for (i, &v) in m.values.iter().enumerate() {
                 let (mag, ph) = (v.norm(), phase_deg_of(v));
                 env.min_mag[i] = env.min_mag[i].min(mag);
                 env.max_mag[i] = env.max_mag[i].max(mag);

@@ -114,7 +114,7 @@ pub fn welch(x: &[f64], y: &[f64], fs_hz: f64, opts: &WelchOptions) -> Result<Cr
     }
     for k in 0..nf {
         // One-sided density: double all bins except DC and (even n) Nyquist.
-        let one_sided = if k == 0 || (n % 2 == 0 && k == n / 2) {
+        let one_sided = if k == 0 || (n.is_multiple_of(2) && k == n / 2) {
             1.0
         } else {
             2.0

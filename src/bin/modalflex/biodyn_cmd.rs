@@ -297,13 +297,17 @@ pub fn run_fit(a: FitArgs) -> Result<()> {
 /// `modalflex h1`: H1 apparent mass with coherence from force and acceleration signals.
 pub fn run_h1(a: H1Args) -> Result<()> {
     let sig = csvio::read_signals_csv(&a.signals)?;
-    let fs = match (a.fs, sig.sample_rate_hz()?) {
-        (Some(fs), _) => fs,
-        (None, Some(fs)) => fs,
-        (None, None) => bail!(
-            "{}: no time column `t` or `time_s`; give the sample rate with --fs",
-            a.signals.display()
-        ),
+    // --fs takes precedence; the time column is only consulted (and checked) without it.
+    let fs = match a.fs {
+        Some(fs) if fs.is_finite() && fs > 0.0 => fs,
+        Some(fs) => bail!("--fs {fs}: the sample rate must be a positive number of Hz"),
+        None => match sig.sample_rate_hz()? {
+            Some(fs) => fs,
+            None => bail!(
+                "{}: no time column `t` or `time_s`; give the sample rate with --fs",
+                a.signals.display()
+            ),
+        },
     };
     let band = a.band.as_deref().map(parse_band).transpose()?;
     let est = h1_estimate(
