@@ -457,3 +457,69 @@ fn h1_cli_bad_input_fails_clearly_and_writes_nothing() {
         assert_eq!(listing(dir.path()), before, "{name}: something was written");
     }
 }
+
+#[test]
+fn fit_cli_sequential_from_previous_model() {
+    let dir = tempfile::tempdir().unwrap();
+    // A "previous" 1-phalanx result: the Table 2 set with k_dm changed.
+    let mut prev =
+        PhalanxParams::from_toml_file(Path::new("models/index-finger/1-phalanx.toml")).unwrap();
+    prev.set("k_dm", 2000.0).unwrap();
+    let prev_p = dir.path().join("fit1.toml");
+    std::fs::write(&prev_p, prev.to_toml_string("stage 1")).unwrap();
+    // Two-phalanx data (noise-free) from the Table 2 set.
+    let t2 =
+        PhalanxParams::from_toml_file(Path::new("models/index-finger/2-phalanx.toml")).unwrap();
+    let f: Vec<f64> = (5..=500).map(|x| x as f64).collect();
+    let am = PhalanxModel::new(&t2).unwrap().apparent_mass(&f).unwrap();
+    let data = dir.path().join("two.csv");
+    write_response_csv(
+        &data,
+        &FrequencyResponse::new(ResponseKind::ApparentMass, f.clone(), am).unwrap(),
+        CsvLayout::ReIm,
+        &[],
+    )
+    .unwrap();
+    let out = dir.path().join("fit2.toml");
+    // With no evaluations left for the simplex the result is the start: the 2-phalanx file
+    // with the keys shared with the 1-phalanx result replaced.
+    let o = modalflex(&[
+        "fit",
+        "models/index-finger/2-phalanx.toml",
+        "--from",
+        s(&prev_p),
+        "--data",
+        s(&data),
+        "--max-evals",
+        "1",
+        "-o",
+        s(&out),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    assert!(
+        text.contains(
+            "start values of c_d, c_dm, cr_dm, k_d, k_dm, kr_dm, l_d, l_ds, m_d, m_ds taken from"
+        ),
+        "{text}"
+    );
+    let got = PhalanxParams::from_toml_file(&out).unwrap();
+    for (k, v) in got.values() {
+        let expect = prev.values().get(k).unwrap_or(&t2.values()[k]);
+        // Up to the round-off of the bound transformation x → z → x.
+        assert!((v / expect - 1.0).abs() < 1e-12, "{k}: {v} vs {expect}");
+    }
+    // The previous model must be smaller.
+    let o = modalflex(&[
+        "fit",
+        "models/index-finger/1-phalanx.toml",
+        "--from",
+        "models/index-finger/2-phalanx.toml",
+        "--data",
+        s(&data),
+        "-o",
+        s(&out),
+    ]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("must be smaller"), "{}", stderr(&o));
+}

@@ -104,7 +104,8 @@ pub fn r_squared(measured: &[c64], modelled: &[c64]) -> f64 {
 /// Stopping and restart settings of the Nelder–Mead search.
 #[derive(Clone, Debug)]
 pub struct NelderMeadOptions {
-    /// Maximum number of function evaluations over all restarts.
+    /// Maximum number of function evaluations over all restarts (the last simplex step
+    /// may exceed it by at most n + 1; no run starts without room for its initial simplex).
     pub max_evals: usize,
     /// Convergence when all vertices are within `xtol` of the best one (∞-norm, in z).
     pub xtol: f64,
@@ -177,6 +178,10 @@ pub fn nelder_mead(
         };
     }
     for run in 0..=opts.restarts {
+        // A run needs n evaluations for its initial simplex; do not start one beyond the budget.
+        if evals + n > opts.max_evals {
+            break;
+        }
         if run > 0 {
             restarts += 1;
         }

@@ -39,6 +39,10 @@ pub struct FitArgs {
     /// Measured apparent mass (CSV `freq_hz,re,im` or `freq_hz,mag,phase_deg`).
     #[arg(long)]
     pub data: PathBuf,
+    /// Fitted parameters of the previous, smaller model (sequential procedure of the paper,
+    /// section 4): their values replace the start values of the keys both models share.
+    #[arg(long)]
+    pub from: Option<PathBuf>,
     /// Bounds file (`key = [lo, hi]`, SI); default: the paper's eqs. 27–29.
     #[arg(long)]
     pub bounds: Option<PathBuf>,
@@ -193,7 +197,31 @@ pub fn run_phalanx(a: PhalanxArgs) -> Result<()> {
 
 /// `modalflex fit`: bounded Nelder–Mead fit of a chain model to a measured apparent mass.
 pub fn run_fit(a: FitArgs) -> Result<()> {
-    let start = PhalanxParams::from_toml_file(&a.params)?;
+    let mut start = PhalanxParams::from_toml_file(&a.params)?;
+    if let Some(prev_path) = &a.from {
+        let prev = PhalanxParams::from_toml_file(prev_path)?;
+        if prev.model() >= start.model() {
+            bail!(
+                "--from {}: the previous model ({}-phalanx) must be smaller than the one fitted \
+                 ({}-phalanx)",
+                prev_path.display(),
+                prev.model().number(),
+                start.model().number()
+            );
+        }
+        let mut shared = Vec::new();
+        for (k, v) in prev.values() {
+            if start.values().contains_key(k) {
+                start.set(k, *v)?;
+                shared.push(k.as_str());
+            }
+        }
+        println!(
+            "start values of {} taken from {}",
+            shared.join(", "),
+            prev_path.display()
+        );
+    }
     let data = csvio::read_response_csv(&a.data, ResponseKind::ApparentMass)?;
     let bounds = match &a.bounds {
         Some(p) => Bounds::from_toml_file(p)?,
