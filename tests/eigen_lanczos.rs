@@ -32,11 +32,22 @@ fn pencil_1d(nel: usize, dirichlet: bool) -> Pencil1d {
         m[a][b] += h / 6.0;
         m[b][a] += h / 6.0;
     }
-    let range: Vec<usize> = if dirichlet { (1..nel).collect() } else { (0..nn).collect() };
-    let sub = |a: &Vec<Vec<f64>>| -> Vec<Vec<f64>> {
-        range.iter().map(|&i| range.iter().map(|&j| a[i][j]).collect()).collect()
+    let range: Vec<usize> = if dirichlet {
+        (1..nel).collect()
+    } else {
+        (0..nn).collect()
     };
-    let ks: Vec<usize> = if dirichlet { (1..nel).collect() } else { (0..nn).collect() };
+    let sub = |a: &Vec<Vec<f64>>| -> Vec<Vec<f64>> {
+        range
+            .iter()
+            .map(|&i| range.iter().map(|&j| a[i][j]).collect())
+            .collect()
+    };
+    let ks: Vec<usize> = if dirichlet {
+        (1..nel).collect()
+    } else {
+        (0..nn).collect()
+    };
     let lambdas = ks
         .iter()
         .map(|&kk| {
@@ -53,7 +64,11 @@ fn pencil_1d(nel: usize, dirichlet: bool) -> Pencil1d {
 
 /// The 3D Kronecker-sum pencil for grids of `nel` elements per direction, scaled so that
 /// eigenvalues sit in a physically plausible range (`scale`·λ).
-fn pencil_3d(nel: [usize; 3], dirichlet: bool, scale: f64) -> (SparseColMat<usize, f64>, SparseColMat<usize, f64>, Vec<f64>) {
+fn pencil_3d(
+    nel: [usize; 3],
+    dirichlet: bool,
+    scale: f64,
+) -> (SparseColMat<usize, f64>, SparseColMat<usize, f64>, Vec<f64>) {
     let p: Vec<Pencil1d> = nel.iter().map(|&n| pencil_1d(n, dirichlet)).collect();
     let dims: Vec<usize> = p.iter().map(|q| q.k.len()).collect();
     let n = dims[0] * dims[1] * dims[2];
@@ -108,7 +123,10 @@ fn assert_spectrum(found: &[f64], exact: &[f64], rel: f64) {
     let top = exact.last().copied().unwrap_or(1.0).abs();
     for (i, (f, e)) in found.iter().zip(exact).enumerate() {
         let err = (f - e).abs() / e.abs().max(1e-12 * top);
-        assert!(err < rel, "eigenvalue {i}: found {f:e}, exact {e:e}, rel err {err:e}");
+        assert!(
+            err < rel,
+            "eigenvalue {i}: found {f:e}, exact {e:e}, rel err {err:e}"
+        );
     }
 }
 
@@ -129,10 +147,20 @@ fn cube_with_degenerate_spectrum_single_slice() {
         block_size: 8,
         ..Default::default()
     };
-    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: fc }, &opts).unwrap();
+    let modes = solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::BelowFrequency { max_hz: fc },
+        &opts,
+    )
+    .unwrap();
     assert_eq!(modes.sturm_count, Some(count));
     assert_spectrum(&modes.eigenvalues, &exact[..count], 1e-9);
-    assert!(modes.stats.max_relative_residual < 1e-8, "{:?}", modes.stats);
+    assert!(
+        modes.stats.max_relative_residual < 1e-8,
+        "{:?}",
+        modes.stats
+    );
 }
 
 #[test]
@@ -145,19 +173,40 @@ fn cube_spectrum_slicing_many_shifts() {
         slice_modes: 60,
         ..Default::default()
     };
-    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: fc }, &opts).unwrap();
-    assert!(modes.stats.shifts_hz.len() >= 4, "expected slicing, got {:?}", modes.stats.shifts_hz);
+    let modes = solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::BelowFrequency { max_hz: fc },
+        &opts,
+    )
+    .unwrap();
+    assert!(
+        modes.stats.shifts_hz.len() >= 4,
+        "expected slicing, got {:?}",
+        modes.stats.shifts_hz
+    );
     assert_eq!(modes.sturm_count, Some(count));
     assert_spectrum(&modes.eigenvalues, &exact[..count], 1e-9);
     // M-orthonormality across slices.
     let x = &modes.shapes;
     let mut mx = faer::Mat::<f64>::zeros(x.nrows(), x.ncols());
-    faer::sparse::linalg::matmul::sparse_dense_matmul(mx.as_mut(), faer::Accum::Replace, m.as_ref(), x.as_ref(), 1.0, faer::Par::Seq);
+    faer::sparse::linalg::matmul::sparse_dense_matmul(
+        mx.as_mut(),
+        faer::Accum::Replace,
+        m.as_ref(),
+        x.as_ref(),
+        1.0,
+        faer::Par::Seq,
+    );
     let g = x.transpose() * &mx;
     for i in 0..g.nrows() {
         for j in 0..g.ncols() {
             let want = if i == j { 1.0 } else { 0.0 };
-            assert!((g[(i, j)] - want).abs() < 1e-8, "XtMX[{i},{j}] = {}", g[(i, j)]);
+            assert!(
+                (g[(i, j)] - want).abs() < 1e-8,
+                "XtMX[{i},{j}] = {}",
+                g[(i, j)]
+            );
         }
     }
 }
@@ -172,7 +221,13 @@ fn paired_spectrum_with_small_blocks() {
         slice_modes: 40,
         ..Default::default()
     };
-    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: fc }, &opts).unwrap();
+    let modes = solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::BelowFrequency { max_hz: fc },
+        &opts,
+    )
+    .unwrap();
     assert_spectrum(&modes.eigenvalues, &exact[..count], 1e-9);
 }
 
@@ -181,9 +236,19 @@ fn free_free_lowest_count() {
     // Neumann grid: one zero eigenvalue (the scalar "rigid mode").
     let (k, m, exact) = pencil_3d([8, 8, 6], false, 1e5);
     let opts = EigenOptions::default();
-    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::Lowest { count: 40 }, &opts).unwrap();
+    let modes = solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::Lowest { count: 40 },
+        &opts,
+    )
+    .unwrap();
     assert_eq!(modes.len(), 40);
-    assert!(modes.eigenvalues[0].abs() < 1e-8 * exact[1], "zero mode: {}", modes.eigenvalues[0]);
+    assert!(
+        modes.eigenvalues[0].abs() < 1e-8 * exact[1],
+        "zero mode: {}",
+        modes.eigenvalues[0]
+    );
     assert_spectrum(&modes.eigenvalues[1..], &exact[1..40], 1e-9);
     // Many more than one slice holds.
     let opts = EigenOptions {
@@ -191,7 +256,13 @@ fn free_free_lowest_count() {
         block_size: 6,
         ..Default::default()
     };
-    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::Lowest { count: 150 }, &opts).unwrap();
+    let modes = solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::Lowest { count: 150 },
+        &opts,
+    )
+    .unwrap();
     assert_eq!(modes.len(), 150);
     assert_spectrum(&modes.eigenvalues[1..], &exact[1..150], 1e-9);
 }
@@ -201,7 +272,13 @@ fn whole_spectrum_of_a_tiny_pencil() {
     // n = 64: the Krylov space is exhausted; every eigenvalue must still come out.
     let (k, m, exact) = pencil_3d([5, 5, 5], true, 1.0);
     let fc = lambda_to_hz(exact.last().unwrap() * 1.01);
-    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: fc }, &EigenOptions::default()).unwrap();
+    let modes = solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::BelowFrequency { max_hz: fc },
+        &EigenOptions::default(),
+    )
+    .unwrap();
     assert_eq!(modes.sturm_count, Some(64));
     assert_spectrum(&modes.eigenvalues, &exact, 1e-9);
 }
@@ -210,7 +287,13 @@ fn whole_spectrum_of_a_tiny_pencil() {
 fn no_mode_below_cutoff() {
     let (k, m, exact) = pencil_3d([6, 6, 6], true, 1e5);
     let fc = lambda_to_hz(0.5 * exact[0]);
-    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: fc }, &EigenOptions::default()).unwrap();
+    let modes = solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::BelowFrequency { max_hz: fc },
+        &EigenOptions::default(),
+    )
+    .unwrap();
     assert_eq!(modes.sturm_count, Some(0));
     assert!(modes.is_empty());
 }
@@ -222,27 +305,55 @@ fn rejects_bad_options_and_indefinite_stiffness() {
         block_size: 0,
         ..Default::default()
     };
-    assert!(solve(k.as_ref(), m.as_ref(), ModeSelection::Lowest { count: 3 }, &bad).is_err());
-    let err = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: -1.0 }, &EigenOptions::default())
-        .err()
-        .unwrap();
+    assert!(
+        solve(
+            k.as_ref(),
+            m.as_ref(),
+            ModeSelection::Lowest { count: 3 },
+            &bad
+        )
+        .is_err()
+    );
+    let err = solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::BelowFrequency { max_hz: -1.0 },
+        &EigenOptions::default(),
+    )
+    .err()
+    .unwrap();
     assert!(err.to_string().contains("max_hz"), "{err}");
-    let err = solve(k.as_ref(), m.as_ref(), ModeSelection::Lowest { count: 1000 }, &EigenOptions::default())
-        .err()
-        .unwrap();
+    let err = solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::Lowest { count: 1000 },
+        &EigenOptions::default(),
+    )
+    .err()
+    .unwrap();
     assert!(err.to_string().contains("count"), "{err}");
     // K − 2λ_min M is indefinite: the solver must refuse it.
     let shift = 2.0 * exact[0];
     let n = k.nrows();
     let mut trips = Vec::new();
     for j in 0..n {
-        for (i, (v, w)) in k.as_ref().row_idx_of_col(j).zip(k.as_ref().val_of_col(j).iter().zip(m.as_ref().val_of_col(j))) {
+        for (i, (v, w)) in k.as_ref().row_idx_of_col(j).zip(
+            k.as_ref()
+                .val_of_col(j)
+                .iter()
+                .zip(m.as_ref().val_of_col(j)),
+        ) {
             trips.push(Triplet::new(i, j, v - shift * w));
         }
     }
     let kneg = SparseColMat::try_new_from_triplets(n, n, &trips).unwrap();
-    let err = solve(kneg.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: 10.0 }, &EigenOptions::default())
-        .err()
-        .unwrap();
+    let err = solve(
+        kneg.as_ref(),
+        m.as_ref(),
+        ModeSelection::BelowFrequency { max_hz: 10.0 },
+        &EigenOptions::default(),
+    )
+    .err()
+    .unwrap();
     assert!(err.to_string().contains("negative pivots"), "{err}");
 }

@@ -8,7 +8,9 @@ use modalflex::fe::{DofMap, Material, assemble};
 use modalflex::mesh::generate::{TubeSpec, tube};
 use modalflex::mesh::gmsh::read_msh;
 use modalflex::mesh::{ElementOrder, TetMesh};
-use modalflex::modal::eigen::{EigenOptions, ModeSelection, Modes, hz_to_lambda, lambda_to_hz, solve};
+use modalflex::modal::eigen::{
+    EigenOptions, ModeSelection, Modes, hz_to_lambda, lambda_to_hz, solve,
+};
 use std::f64::consts::PI;
 use std::path::PathBuf;
 
@@ -27,12 +29,20 @@ fn steel_tube(length: f64, size: f64, order: ElementOrder) -> TetMesh {
 
 /// Clamps the nodes on z = 0 (the tube's `ends` set holds both ends).
 fn clamp_base(mesh: &TetMesh) -> DofMap {
-    let base: Vec<usize> = (0..mesh.n_nodes()).filter(|&i| mesh.nodes[i][2].abs() < 1e-9).collect();
+    let base: Vec<usize> = (0..mesh.n_nodes())
+        .filter(|&i| mesh.nodes[i][2].abs() < 1e-9)
+        .collect();
     assert!(!base.is_empty());
     DofMap::fixing_nodes(mesh.n_nodes(), &base).unwrap()
 }
 
-fn modes_of(mesh: &TetMesh, dm: &DofMap, mat: &Material, sel: ModeSelection, opts: &EigenOptions) -> Modes {
+fn modes_of(
+    mesh: &TetMesh,
+    dm: &DofMap,
+    mat: &Material,
+    sel: ModeSelection,
+    opts: &EigenOptions,
+) -> Modes {
     let (k, m) = assemble(mesh, mat, dm).unwrap();
     solve(k.as_ref(), m.as_ref(), sel, opts).unwrap()
 }
@@ -71,22 +81,42 @@ fn clamped_steel_tube_matches_torsion_and_bending_theory() {
     let g = e / (2.0 * (1.0 + nu));
     let f_torsion = (g / rho).sqrt() / (4.0 * length);
     let f_bend = beam_first_bending_hz(e, rho, length);
-    let modes = modes_of(&mesh, &dm, &mat, ModeSelection::BelowFrequency { max_hz: 1.1 * f_torsion }, &EigenOptions::default());
+    let modes = modes_of(
+        &mesh,
+        &dm,
+        &mat,
+        ModeSelection::BelowFrequency {
+            max_hz: 1.1 * f_torsion,
+        },
+        &EigenOptions::default(),
+    );
     let f = modes.frequencies_hz();
     assert_eq!(modes.sturm_count, Some(f.len()));
     // The first bending pair: two equal frequencies (axisymmetry) within 2 % of beam theory.
     let pair_split = (f[1] - f[0]) / f[0];
-    assert!(pair_split < 1e-6, "bending pair split {pair_split:e}: {f:?}");
+    assert!(
+        pair_split < 1e-6,
+        "bending pair split {pair_split:e}: {f:?}"
+    );
     for fb in &f[..2] {
         let err = (fb - f_bend) / f_bend;
-        assert!(err.abs() < 0.02, "bending {fb} Hz vs beam theory {f_bend} Hz: {:.3} %", 100.0 * err);
+        assert!(
+            err.abs() < 0.02,
+            "bending {fb} Hz vs beam theory {f_bend} Hz: {:.3} %",
+            100.0 * err
+        );
     }
     // The first torsional mode, identified by its shape, within 0.5 % of (1/4L)√(G/ρ).
     let j = (0..f.len())
         .find(|&j| torsional_fraction(&mesh, &dm, &modes, j) > 0.9)
         .expect("a torsional mode below 1.1 × the shaft frequency");
     let err = (f[j] - f_torsion) / f_torsion;
-    assert!(err.abs() < 0.005, "torsion {} Hz vs {f_torsion} Hz: {:.3} %", f[j], 100.0 * err);
+    assert!(
+        err.abs() < 0.005,
+        "torsion {} Hz vs {f_torsion} Hz: {:.3} %",
+        f[j],
+        100.0 * err
+    );
     eprintln!(
         "Tet10 steel tube: bending {:.2} Hz (beam {f_bend:.2}), torsion {:.2} Hz (shaft {f_torsion:.2}), mode {}",
         f[0],
@@ -104,7 +134,13 @@ fn tet4_locks_at_nearly_incompressible_and_tet10_converges() {
     let first = |size: f64, order: ElementOrder| -> f64 {
         let mesh = steel_tube(length, size, order);
         let dm = clamp_base(&mesh);
-        let modes = modes_of(&mesh, &dm, &mat, ModeSelection::Lowest { count: 1 }, &EigenOptions::default());
+        let modes = modes_of(
+            &mesh,
+            &dm,
+            &mat,
+            ModeSelection::Lowest { count: 1 },
+            &EigenOptions::default(),
+        );
         modes.frequencies_hz()[0]
     };
     let tet10_coarse = first(0.004, ElementOrder::Tet10);
@@ -122,9 +158,18 @@ fn tet4_locks_at_nearly_incompressible_and_tet10_converges() {
     assert!((tet10_coarse - tet10_fine) / tet10_fine < 0.015);
     assert!(((tet10_fine - beam) / beam).abs() < 0.02);
     // Tet4 is far too stiff at ν = 0.49 (volumetric locking) even when refined.
-    assert!(tet4_coarse > 1.3 * tet10_fine, "Tet4 {tet4_coarse} vs Tet10 {tet10_fine}");
-    assert!(tet4_fine > 1.2 * tet10_fine, "Tet4 fine {tet4_fine} vs Tet10 {tet10_fine}");
-    assert!(tet4_fine < tet4_coarse, "refinement should relax Tet4 locking a little");
+    assert!(
+        tet4_coarse > 1.3 * tet10_fine,
+        "Tet4 {tet4_coarse} vs Tet10 {tet10_fine}"
+    );
+    assert!(
+        tet4_fine > 1.2 * tet10_fine,
+        "Tet4 fine {tet4_fine} vs Tet10 {tet10_fine}"
+    );
+    assert!(
+        tet4_fine < tet4_coarse,
+        "refinement should relax Tet4 locking a little"
+    );
 }
 
 /// Dense reference: all eigenpairs of K x = λ M x by Cholesky reduction C = L⁻¹ K L⁻ᵀ.
@@ -169,16 +214,35 @@ fn lanczos_equals_a_dense_solve_on_a_small_tube() {
         slice_modes: 60,
         ..Default::default()
     };
-    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: f_cut }, &opts).unwrap();
+    let modes = solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::BelowFrequency { max_hz: f_cut },
+        &opts,
+    )
+    .unwrap();
     assert_eq!(modes.sturm_count, Some(i + 1), "inertia count vs dense");
     assert_eq!(modes.len(), i + 1, "modes found vs dense");
-    assert!(modes.stats.shifts_hz.len() >= 3, "{:?}", modes.stats.shifts_hz);
+    assert!(
+        modes.stats.shifts_hz.len() >= 3,
+        "{:?}",
+        modes.stats.shifts_hz
+    );
     for (j, (l, d)) in modes.eigenvalues.iter().zip(&dense).enumerate() {
         let err = (l - d).abs() / d;
-        assert!(err < 1e-8, "mode {j}: Lanczos {l:e}, dense {d:e}, rel err {err:e}");
+        assert!(
+            err < 1e-8,
+            "mode {j}: Lanczos {l:e}, dense {d:e}, rel err {err:e}"
+        );
     }
     // The same pencil by count.
-    let lowest = solve(k.as_ref(), m.as_ref(), ModeSelection::Lowest { count: 25 }, &opts).unwrap();
+    let lowest = solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::Lowest { count: 25 },
+        &opts,
+    )
+    .unwrap();
     for (l, d) in lowest.eigenvalues.iter().zip(&dense[..25]) {
         assert!((l - d).abs() / d < 1e-8);
     }
@@ -199,24 +263,41 @@ fn free_free_tube_has_six_rigid_modes() {
     let mat = Material::new(1e6, 0.45, 1050.0).unwrap();
     let (k, m) = assemble(&mesh, &mat, &dm).unwrap();
     let dense = dense_eigenvalues(&k, &m);
-    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::Lowest { count: 16 }, &EigenOptions::default()).unwrap();
+    let modes = solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::Lowest { count: 16 },
+        &EigenOptions::default(),
+    )
+    .unwrap();
     let f = modes.frequencies_hz();
     let f7 = f[6];
     assert!(f7 > 50.0, "first elastic mode {f7} Hz");
     for (j, fj) in f[..6].iter().enumerate() {
-        assert!(*fj < 1e-4 * f7, "rigid mode {j}: {fj} Hz vs first elastic {f7} Hz");
+        assert!(
+            *fj < 1e-4 * f7,
+            "rigid mode {j}: {fj} Hz vs first elastic {f7} Hz"
+        );
     }
     for (l, d) in modes.eigenvalues[6..].iter().zip(&dense[6..16]) {
         assert!((l - d).abs() / d < 1e-8, "{l} vs {d}");
     }
     // With a cutoff the six rigid modes are counted by inertia too.
-    let below = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: 0.5 * f7 }, &EigenOptions::default()).unwrap();
+    let below = solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::BelowFrequency { max_hz: 0.5 * f7 },
+        &EigenOptions::default(),
+    )
+    .unwrap();
     assert_eq!(below.sturm_count, Some(6));
     assert_eq!(below.len(), 6);
 }
 
 fn shipped(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("meshes").join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("meshes")
+        .join(name)
 }
 
 #[test]
@@ -235,8 +316,12 @@ fn msh22_and_msh41_of_one_gmsh_mesh_give_identical_k_and_m() {
     assert!(ma.val() == mb.val(), "M differs");
     // And both have the modes of one body.
     let sel = ModeSelection::Lowest { count: 8 };
-    let fa = solve(ka.as_ref(), ma.as_ref(), sel, &EigenOptions::default()).unwrap().frequencies_hz();
-    let fb = solve(kb.as_ref(), mb.as_ref(), sel, &EigenOptions::default()).unwrap().frequencies_hz();
+    let fa = solve(ka.as_ref(), ma.as_ref(), sel, &EigenOptions::default())
+        .unwrap()
+        .frequencies_hz();
+    let fb = solve(kb.as_ref(), mb.as_ref(), sel, &EigenOptions::default())
+        .unwrap()
+        .frequencies_hz();
     for (x, y) in fa.iter().zip(&fb) {
         assert!((x - y).abs() <= 1e-9 * x);
     }

@@ -214,7 +214,10 @@ pub fn solve(
         ModeSelection::Lowest { count } if count > k.nrows() => {
             return Err(EigenError::InvalidOption {
                 name: "count",
-                reason: format!("{count} modes requested but the model has only {} DOFs", k.nrows()),
+                reason: format!(
+                    "{count} modes requested but the model has only {} DOFs",
+                    k.nrows()
+                ),
             });
         }
         _ => {}
@@ -402,7 +405,10 @@ impl<'a> Slicer<'a> {
             max_basis: (3 * wanted + 8 * b).max(16 * b),
             tol: self.opts.tol,
             par: self.opts.par,
-            seed: self.opts.seed.wrapping_add(self.run_index.wrapping_mul(0x9e37_79b9_7f4a_7c15)),
+            seed: self
+                .opts
+                .seed
+                .wrapping_add(self.run_index.wrapping_mul(0x9e37_79b9_7f4a_7c15)),
         }
     }
 
@@ -416,7 +422,10 @@ impl<'a> Slicer<'a> {
         };
         for _ in 0..10_000 {
             let Some(i) = self.first_incomplete()? else {
-                let top = *self.checkpoints.last().expect("a checkpoint below zero exists");
+                let top = *self
+                    .checkpoints
+                    .last()
+                    .expect("a checkpoint below zero exists");
                 match goal {
                     Goal::Below { .. } => return Ok(top.sigma),
                     Goal::Lowest { count } if top.nu >= count => return Ok(top.sigma),
@@ -512,7 +521,11 @@ impl<'a> Slicer<'a> {
             return Ok(());
         }
         let n_found = self.found.len();
-        let u = self.found.iter().map(|p| p.lambda).fold(top.sigma, f64::max);
+        let u = self
+            .found
+            .iter()
+            .map(|p| p.lambda)
+            .fold(top.sigma, f64::max);
         let goal_n = (count + 2 + count / 20).min(n_found + s);
         let sigma = if u > 0.0 && n_found > 0 {
             u * ((goal_n as f64 + 0.5) / n_found as f64).powf(2.0 / 3.0)
@@ -555,7 +568,14 @@ impl<'a> Slicer<'a> {
         let x = Mat::<f64>::from_fn(n, nl, |i, j| self.found[lock[j]].vector[i]);
         let mut mx = Mat::<f64>::zeros(n, nl);
         if nl > 0 {
-            sparse_dense_matmul(mx.as_mut(), Accum::Replace, self.m, x.as_ref(), 1.0, self.opts.par);
+            sparse_dense_matmul(
+                mx.as_mut(),
+                Accum::Replace,
+                self.m,
+                x.as_ref(),
+                1.0,
+                self.opts.par,
+            );
         }
         let locked = (nl > 0).then(|| Locked {
             x: x.as_ref(),
@@ -571,10 +591,16 @@ impl<'a> Slicer<'a> {
             .collect();
         let (pairs, worst) = self.rayleigh_refine(pairs);
         if worst > 0.0 {
-            self.say(format!("  Rayleigh quotients moved the Ritz values by up to {worst:.1e} (relative)"));
+            self.say(format!(
+                "  Rayleigh quotients moved the Ritz values by up to {worst:.1e} (relative)"
+            ));
         }
         // The refined value decides on which side of the checkpoints a mode counts.
-        self.found.extend(pairs.into_iter().filter(|p| p.lambda > lower.lower && p.lambda < limit));
+        self.found.extend(
+            pairs
+                .into_iter()
+                .filter(|p| p.lambda > lower.lower && p.lambda < limit),
+        );
         self.stats.shifts_hz.push(shift_hz(fac.sigma));
         self.stats.lanczos_steps += res.steps;
         self.stats.max_basis = self.stats.max_basis.max(res.basis);
@@ -605,8 +631,22 @@ impl<'a> Slicer<'a> {
         let x = Mat::<f64>::from_fn(n, kk, |i, j| pairs[j].vector[i]);
         let mut kx = Mat::<f64>::zeros(n, kk);
         let mut mx = Mat::<f64>::zeros(n, kk);
-        sparse_dense_matmul(kx.as_mut(), Accum::Replace, self.k, x.as_ref(), 1.0, self.opts.par);
-        sparse_dense_matmul(mx.as_mut(), Accum::Replace, self.m, x.as_ref(), 1.0, self.opts.par);
+        sparse_dense_matmul(
+            kx.as_mut(),
+            Accum::Replace,
+            self.k,
+            x.as_ref(),
+            1.0,
+            self.opts.par,
+        );
+        sparse_dense_matmul(
+            mx.as_mut(),
+            Accum::Replace,
+            self.m,
+            x.as_ref(),
+            1.0,
+            self.opts.par,
+        );
         let mut worst = 0.0f64;
         for (j, p) in pairs.iter_mut().enumerate() {
             let xkx: f64 = (0..n).map(|i| x[(i, j)] * kx[(i, j)]).sum();
@@ -644,7 +684,8 @@ impl<'a> Slicer<'a> {
         let kk = self.found.len();
         let shapes = Mat::<f64>::from_fn(n, kk, |i, j| self.found[j].vector[i]);
         let eigenvalues: Vec<f64> = self.found.iter().map(|p| p.lambda).collect();
-        self.stats.max_relative_residual = relative_residual(self.k, self.m, &shapes, &eigenvalues, self.opts.par);
+        self.stats.max_relative_residual =
+            relative_residual(self.k, self.m, &shapes, &eigenvalues, self.opts.par);
         Modes {
             eigenvalues,
             shapes,
@@ -668,7 +709,6 @@ fn interpolate(a: f64, n_a: usize, b: f64, n_b: usize, target: usize, floor: f64
     let width = b - lo;
     sigma.clamp(lo + 0.02 * width, b - 0.02 * width)
 }
-
 
 /// max_i ‖Kφ_i − λ_i Mφ_i‖ / (‖Kφ_i‖ + |λ_i| ‖Mφ_i‖).
 pub fn relative_residual(

@@ -106,7 +106,16 @@ pub(crate) fn run(
         for _ in 0..2 {
             deflate(&mut w, &mut mw, locked, par);
         }
-        let (_r, bw) = orthonormalize(&mut w, &mut mw, v.as_ref().subcols(0, 0), mv.as_ref().subcols(0, 0), locked, m, &mut rng, par)?;
+        let (_r, bw) = orthonormalize(
+            &mut w,
+            &mut mw,
+            v.as_ref().subcols(0, 0),
+            mv.as_ref().subcols(0, 0),
+            locked,
+            m,
+            &mut rng,
+            par,
+        )?;
         debug_assert_eq!(bw, b0);
         v.as_mut().subcols_mut(0, b0).copy_from(&w);
         mv.as_mut().subcols_mut(0, b0).copy_from(&mw);
@@ -134,8 +143,20 @@ pub(crate) fn run(
         // arithmetic; one pass removes the drift. Then full reorthogonalisation against
         // V[:, 0..q]; the j-th block of the coefficients is the diagonal block A_j of T.
         deflate(&mut w, &mut mw, locked, par);
-        let coeff = project_out(&mut w, &mut mw, v.as_ref().subcols(0, q), mv.as_ref().subcols(0, q), par);
-        let coeff2 = project_out(&mut w, &mut mw, v.as_ref().subcols(0, q), mv.as_ref().subcols(0, q), par);
+        let coeff = project_out(
+            &mut w,
+            &mut mw,
+            v.as_ref().subcols(0, q),
+            mv.as_ref().subcols(0, q),
+            par,
+        );
+        let coeff2 = project_out(
+            &mut w,
+            &mut mw,
+            v.as_ref().subcols(0, q),
+            mv.as_ref().subcols(0, q),
+            par,
+        );
         for c in 0..bj {
             for r in 0..bj {
                 let a = coeff[(p + r, c)] + coeff2[(p + r, c)];
@@ -150,12 +171,25 @@ pub(crate) fn run(
         let mut b_j = Mat::<f64>::zeros(bj, bj); // residual coupling for the Ritz test
         let full = b_next == 0;
         if !full {
-            let (r, _) = orthonormalize(&mut w, &mut mw, v.as_ref().subcols(0, q), mv.as_ref().subcols(0, q), locked, m, &mut rng, par)?;
+            let (r, _) = orthonormalize(
+                &mut w,
+                &mut mw,
+                v.as_ref().subcols(0, q),
+                mv.as_ref().subcols(0, q),
+                locked,
+                m,
+                &mut rng,
+                par,
+            )?;
             // r: bj × bj with W_old = W_new r. Keep the first b_next new columns only when the
             // basis is about to be full (the rest of the coupling is then lost, which only
             // weakens the residual bound; the final block's residuals stay exact below).
-            v.as_mut().subcols_mut(q, b_next).copy_from(w.as_ref().subcols(0, b_next));
-            mv.as_mut().subcols_mut(q, b_next).copy_from(mw.as_ref().subcols(0, b_next));
+            v.as_mut()
+                .subcols_mut(q, b_next)
+                .copy_from(w.as_ref().subcols(0, b_next));
+            mv.as_mut()
+                .subcols_mut(q, b_next)
+                .copy_from(mw.as_ref().subcols(0, b_next));
             for c in 0..bj {
                 for rr in 0..b_next {
                     t[(q + rr, p + c)] = r[(rr, c)];
@@ -167,7 +201,9 @@ pub(crate) fn run(
         } else {
             // Basis full: the residual of the last block is ‖W‖_M after projection.
             let g = gram(w.as_ref(), mw.as_ref(), par);
-            let evd = g.self_adjoint_eigen(Side::Lower).map_err(|e| EigenError::Dense(format!("{e:?}")))?;
+            let evd = g
+                .self_adjoint_eigen(Side::Lower)
+                .map_err(|e| EigenError::Dense(format!("{e:?}")))?;
             let s = evd.S().column_vector();
             let u = evd.U();
             // b_j with b_jᵀ b_j = G: take Λ^{1/2} Uᵀ.
@@ -183,7 +219,9 @@ pub(crate) fn run(
         let t_orth = t_orth.elapsed().as_secs_f64();
         let t_ritz = std::time::Instant::now();
         let tq = t.as_ref().submatrix(0, 0, q, q).to_owned();
-        let evd = tq.self_adjoint_eigen(Side::Lower).map_err(|e| EigenError::Dense(format!("{e:?}")))?;
+        let evd = tq
+            .self_adjoint_eigen(Side::Lower)
+            .map_err(|e| EigenError::Dense(format!("{e:?}")))?;
         let theta: Vec<f64> = evd.S().column_vector().iter().copied().collect();
         let s = evd.U();
         let residual: Vec<f64> = (0..q)
@@ -212,7 +250,11 @@ pub(crate) fn run(
         // Upper side: θ > 0 in descending θ = ascending λ above σ.
         let mut above: Vec<usize> = (0..q).filter(|&i| theta[i] > 0.0).collect();
         above.sort_by(|&a, &b| theta[b].total_cmp(&theta[a]));
-        let contiguous: Vec<usize> = above.iter().copied().take_while(|&i| converged[i]).collect();
+        let contiguous: Vec<usize> = above
+            .iter()
+            .copied()
+            .take_while(|&i| converged[i])
+            .collect();
         let limit = match upper {
             UpperGoal::Exactly { limit, .. } => limit,
             _ => f64::INFINITY,
@@ -220,7 +262,10 @@ pub(crate) fn run(
         let upper_ok = match upper {
             UpperGoal::AtLeast(k) => contiguous.len() >= k,
             UpperGoal::Exactly { count, .. } => {
-                let hits = above.iter().filter(|&&i| converged[i] && lam(i) <= limit).count();
+                let hits = above
+                    .iter()
+                    .filter(|&&i| converged[i] && lam(i) <= limit)
+                    .count();
                 hits >= count
             }
         };
@@ -237,7 +282,12 @@ pub(crate) fn run(
             let mut idx: Vec<usize> = (0..q).collect();
             idx.sort_by(|&a, &b| theta[b].abs().total_cmp(&theta[a].abs()));
             for &i in idx.iter().take(4) {
-                eprintln!("   theta {:e} lam {:e} res/theta {:e}", theta[i], lam(i), residual[i] / theta[i].abs());
+                eprintln!(
+                    "   theta {:e} lam {:e} res/theta {:e}",
+                    theta[i],
+                    lam(i),
+                    residual[i] / theta[i].abs()
+                );
             }
         }
         if done || full {
@@ -298,7 +348,14 @@ fn project_out(
     if q == 0 {
         return c;
     }
-    matmul(c.as_mut(), Accum::Replace, mv.transpose(), w.as_ref(), 1.0, par);
+    matmul(
+        c.as_mut(),
+        Accum::Replace,
+        mv.transpose(),
+        w.as_ref(),
+        1.0,
+        par,
+    );
     matmul(w.as_mut(), Accum::Add, v, c.as_ref(), -1.0, par);
     matmul(mw.as_mut(), Accum::Add, mv, c.as_ref(), -1.0, par);
     c
@@ -336,7 +393,9 @@ fn orthonormalize(
     // cancellation (CholQR2-like); the third covers random replacements.
     for round in 0..3 {
         let g = gram(w.as_ref(), mw.as_ref(), par);
-        let evd = g.self_adjoint_eigen(Side::Lower).map_err(|e| EigenError::Dense(format!("{e:?}")))?;
+        let evd = g
+            .self_adjoint_eigen(Side::Lower)
+            .map_err(|e| EigenError::Dense(format!("{e:?}")))?;
         let lam: Vec<f64> = evd.S().column_vector().iter().copied().collect();
         let u = evd.U().to_owned();
         let lmax = lam.iter().fold(0.0f64, |a, &x| a.max(x));
@@ -356,8 +415,22 @@ fn orthonormalize(
         }
         let mut w_new = Mat::<f64>::zeros(n, b);
         let mut mw_new = Mat::<f64>::zeros(n, b);
-        matmul(w_new.as_mut(), Accum::Replace, w.as_ref(), transform.as_ref(), 1.0, par);
-        matmul(mw_new.as_mut(), Accum::Replace, mw.as_ref(), transform.as_ref(), 1.0, par);
+        matmul(
+            w_new.as_mut(),
+            Accum::Replace,
+            w.as_ref(),
+            transform.as_ref(),
+            1.0,
+            par,
+        );
+        matmul(
+            mw_new.as_mut(),
+            Accum::Replace,
+            mw.as_ref(),
+            transform.as_ref(),
+            1.0,
+            par,
+        );
         let n_good = good.len();
         if n_good < b {
             // Random replacements for the deficient directions.
@@ -376,12 +449,25 @@ fn orthonormalize(
                 let mhead = mw_new.as_ref().subcols(0, n_good).to_owned();
                 project_out(&mut tail, &mut mtail, head.as_ref(), mhead.as_ref(), par);
             }
-            w_new.as_mut().subcols_mut(n_good, b - n_good).copy_from(&tail);
-            mw_new.as_mut().subcols_mut(n_good, b - n_good).copy_from(&mtail);
+            w_new
+                .as_mut()
+                .subcols_mut(n_good, b - n_good)
+                .copy_from(&tail);
+            mw_new
+                .as_mut()
+                .subcols_mut(n_good, b - n_good)
+                .copy_from(&mtail);
         }
         // Accumulate R: W_prev = W_new R_round, so W_in = W_new (R_round R_total).
         let mut r_acc = Mat::<f64>::zeros(b, b);
-        matmul(r_acc.as_mut(), Accum::Replace, r_round.as_ref(), r_total.as_ref(), 1.0, par);
+        matmul(
+            r_acc.as_mut(),
+            Accum::Replace,
+            r_round.as_ref(),
+            r_total.as_ref(),
+            1.0,
+            par,
+        );
         r_total = r_acc;
         *w = w_new;
         *mw = mw_new;

@@ -20,13 +20,13 @@ pub struct ModesArgs {
     /// Gmsh MSH file (4.1 or 2.2 ASCII) with Tet4 or Tet10 volumes.
     pub mesh: PathBuf,
     /// Young's modulus E (Pa). The default is a soft-tissue value.
-    #[arg(long, default_value_t = 1.0e6)]
+    #[arg(long, default_value_t = 1.0e6, allow_negative_numbers = true)]
     pub youngs: f64,
     /// Poisson's ratio ν (−1 < ν < 0.5).
-    #[arg(long, default_value_t = 0.45)]
+    #[arg(long, default_value_t = 0.45, allow_negative_numbers = true)]
     pub poisson: f64,
     /// Density ρ (kg/m³).
-    #[arg(long, default_value_t = 1050.0)]
+    #[arg(long, default_value_t = 1050.0, allow_negative_numbers = true)]
     pub density: f64,
     /// Clamp every node of this named node set (physical group); repeat for several sets.
     /// Without --fix the body is free-free (six rigid modes at ~0 Hz).
@@ -34,7 +34,7 @@ pub struct ModesArgs {
     pub fix: Vec<String>,
     /// Every mode below this frequency (Hz), proved complete by an inertia count.
     /// The default when neither --max-freq nor --count is given: 1500 Hz.
-    #[arg(long, conflicts_with = "count")]
+    #[arg(long, conflicts_with = "count", allow_negative_numbers = true)]
     pub max_freq: Option<f64>,
     /// The N lowest modes instead of a cutoff.
     #[arg(long)]
@@ -101,12 +101,19 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("{e}"))
         .with_context(|| format!("--fix in {}", a.mesh.display()))?;
     if dofmap.n_free() == 0 {
-        bail!("--fix {} fixes every node of {}: no free DOF left", a.fix.join(" --fix "), a.mesh.display());
+        bail!(
+            "--fix {} fixes every node of {}: no free DOF left",
+            a.fix.join(" --fix "),
+            a.mesh.display()
+        );
     }
     if let ModeSelection::Lowest { count } = selection
         && count > dofmap.n_free()
     {
-        bail!("--count {count} exceeds the {} free DOFs of the model", dofmap.n_free());
+        bail!(
+            "--count {count} exceeds the {} free DOFs of the model",
+            dofmap.n_free()
+        );
     }
     let volume = mesh_volume(&mesh).map_err(|e| anyhow::anyhow!("{e}"))?;
     progress(&format!(
@@ -121,9 +128,14 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
 
     let t1 = Instant::now();
     let plan = AssemblyPlan::new(&mesh, &dofmap).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let (k, m) = plan.assemble(&material).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (k, m) = plan
+        .assemble(&material)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let t_assemble = t1.elapsed().as_secs_f64();
-    progress(&format!("assembled K and M: {} non-zeros each ({t_assemble:.2} s)", plan.nnz()));
+    progress(&format!(
+        "assembled K and M: {} non-zeros each ({t_assemble:.2} s)",
+        plan.nnz()
+    ));
 
     let opts = EigenOptions {
         block_size: a.block_size,
@@ -167,10 +179,13 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
 
     // Outputs (each atomic).
     if let Some(dir) = &a.export_matrices {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create directory {}", dir.display()))?;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create directory {}", dir.display()))?;
         write_matrix_market(k.as_ref(), &dir.join("K.mtx")).map_err(|e| anyhow::anyhow!("{e}"))?;
         write_matrix_market(m.as_ref(), &dir.join("M.mtx")).map_err(|e| anyhow::anyhow!("{e}"))?;
-        dofmap.write_csv(&dir.join("dofs.csv")).map_err(|e| anyhow::anyhow!("{e}"))?;
+        dofmap
+            .write_csv(&dir.join("dofs.csv"))
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
         eprintln!("wrote {}/K.mtx, M.mtx, dofs.csv", dir.display());
     }
     if let Some(path) = &a.vtu {
@@ -209,16 +224,29 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
 
 /// The directory an output goes to must exist (checked before any work is done).
 fn check_parent(path: &Path) -> anyhow::Result<()> {
-    let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let parent = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     if !parent.is_dir() {
-        bail!("cannot write {}: directory {} does not exist", path.display(), parent.display());
+        bail!(
+            "cannot write {}: directory {} does not exist",
+            path.display(),
+            parent.display()
+        );
     }
     Ok(())
 }
 
 /// Writes the mesh with the `limit` lowest mode shapes (full nodal vectors, fixed nodes 0,
 /// M-normalised: 1/√kg) as VTU point data named "mode N (F Hz)".
-fn write_mode_shapes(mesh: &TetMesh, dofmap: &DofMap, modes: &Modes, limit: usize, path: &Path) -> anyhow::Result<()> {
+fn write_mode_shapes(
+    mesh: &TetMesh,
+    dofmap: &DofMap,
+    modes: &Modes,
+    limit: usize,
+    path: &Path,
+) -> anyhow::Result<()> {
     let freqs = modes.frequencies_hz();
     let count = modes.len().min(limit);
     let mut names = Vec::with_capacity(count);
@@ -235,7 +263,10 @@ fn write_mode_shapes(mesh: &TetMesh, dofmap: &DofMap, modes: &Modes, limit: usiz
         .collect();
     vtk::write_vtu(mesh, &data, path).map_err(|e| anyhow::anyhow!("{e}"))?;
     if modes.len() > count {
-        eprintln!("--vtu holds the {count} lowest of {} modes (--vtu-modes)", modes.len());
+        eprintln!(
+            "--vtu holds the {count} lowest of {} modes (--vtu-modes)",
+            modes.len()
+        );
     }
     Ok(())
 }
