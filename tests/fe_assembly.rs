@@ -10,9 +10,7 @@ use fe_common::*;
 use modalflex::fe::assembly::{
     AssemblyPlan, DofMap, assemble, assemble_reference_triplets, write_matrix_market,
 };
-use modalflex::fe::element::{
-    ElementRules, Shape, Tet4, Tet10, element_mass, element_stiffness, gradients, mesh_volume,
-};
+use modalflex::fe::element::{ElementRules, Shape, Tet4, Tet10, gradients, mesh_volume};
 use modalflex::fe::quadrature::TET_11_KEAST;
 use modalflex::fe::{FeError, Material};
 use modalflex::mesh::{ElementOrder, MeshError, TetMesh};
@@ -679,74 +677,5 @@ fn keast_rule_gives_nearly_the_same_matrices_on_curved_tet10() {
                 assert!(diff > 1e-10 && diff < 1e-2, "curved: {diff:e}");
             }
         }
-    }
-}
-
-/// Timing on the largest mesh here: `cargo test --release --test fe_assembly -- --ignored --nocapture`.
-#[test]
-#[ignore]
-fn assembly_speed() {
-    let mat = tissue();
-    for (order, n) in [(ElementOrder::Tet4, 24), (ElementOrder::Tet10, 12)] {
-        let mesh = cube(n, order, interior_curve(0.2 / n as f64));
-        let dm = DofMap::all_free(mesh.n_nodes());
-        let t0 = std::time::Instant::now();
-        let plan = AssemblyPlan::new(&mesh, &dm).unwrap();
-        let t_plan = t0.elapsed().as_secs_f64();
-        let t1 = std::time::Instant::now();
-        let (k, _m) = plan.assemble(&mat).unwrap();
-        let t_asm = t1.elapsed().as_secs_f64();
-        // Best of 5 (the machine is shared; the minimum is the least disturbed run).
-        let t_asm2 = (0..5)
-            .map(|_| {
-                let t2 = std::time::Instant::now();
-                let _ = plan.assemble(&mat).unwrap();
-                t2.elapsed().as_secs_f64()
-            })
-            .fold(f64::INFINITY, f64::min);
-        let t3 = std::time::Instant::now();
-        let _ = assemble_reference_triplets(&mesh, &mat, &dm).unwrap();
-        let t_ref = t3.elapsed().as_secs_f64();
-        let ne = mesh.n_elements();
-        // Element kernels alone, serial, for comparison.
-        let t4 = std::time::Instant::now();
-        let rules = ElementRules::default_for(order);
-        let mut sink = 0.0;
-        for e in 0..ne {
-            match order {
-                ElementOrder::Tet4 => {
-                    let x = mesh.element_coords::<4>(e);
-                    let mut kk = [[[[0.0; 3]; 3]; 4]; 4];
-                    let mut mm = [[0.0; 4]; 4];
-                    element_stiffness::<Tet4, 4>(&x, 1.0, 1.0, &rules.stiffness, e, &mut kk)
-                        .unwrap();
-                    element_mass::<Tet4, 4>(&x, 1.0, &rules.mass, e, &mut mm).unwrap();
-                    sink += kk[1][2][0][1] + mm[0][3];
-                }
-                ElementOrder::Tet10 => {
-                    let x = mesh.element_coords::<10>(e);
-                    let mut kk = [[[[0.0; 3]; 3]; 10]; 10];
-                    let mut mm = [[0.0; 10]; 10];
-                    element_stiffness::<Tet10, 10>(&x, 1.0, 1.0, &rules.stiffness, e, &mut kk)
-                        .unwrap();
-                    element_mass::<Tet10, 10>(&x, 1.0, &rules.mass, e, &mut mm).unwrap();
-                    sink += kk[1][2][0][1] + mm[0][3];
-                }
-            }
-        }
-        let t_kern = t4.elapsed().as_secs_f64();
-        println!(
-            "{order:?}: element kernels alone (serial, K+M): {t_kern:.3} s ({:.0} elements/s) [{sink:.3e}]",
-            ne as f64 / t_kern
-        );
-        println!(
-            "{order:?}: {ne} elements, {} DOFs, nnz {}, {} colours, threads {}: plan {t_plan:.3} s, \
-             assemble K+M first {t_asm:.3} s, best of 5 {t_asm2:.3} s ({:.0} elements/s), serial triplets {t_ref:.3} s",
-            dm.n_free(),
-            k.val().len(),
-            plan.n_colours(),
-            rayon::current_num_threads(),
-            ne as f64 / t_asm2
-        );
     }
 }

@@ -343,24 +343,49 @@ fn soft_tissue_tube_has_over_a_thousand_modes_below_1500_hz() {
     let dm = DofMap::fixing_sets(&mesh, &["bore"]).unwrap();
     let mat = Material::new(5e4, 0.45, 1050.0).unwrap();
     let (k, m) = assemble(&mesh, &mat, &dm).unwrap();
-    let modes = solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: 1500.0 }, &EigenOptions::default()).unwrap();
+    let modes = solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::BelowFrequency { max_hz: 1500.0 },
+        &EigenOptions::default(),
+    )
+    .unwrap();
     let n_modes = modes.len();
     assert!(n_modes > 1000, "{n_modes} modes");
     assert_eq!(modes.sturm_count, Some(n_modes));
-    assert!(modes.stats.shifts_hz.len() >= 4, "{:?}", modes.stats.shifts_hz);
-    assert!(modes.stats.max_relative_residual < 1e-6, "{:?}", modes.stats);
+    assert!(
+        modes.stats.shifts_hz.len() >= 4,
+        "{:?}",
+        modes.stats.shifts_hz
+    );
+    assert!(
+        modes.stats.max_relative_residual < 1e-6,
+        "{:?}",
+        modes.stats
+    );
     let f = modes.frequencies_hz();
     assert!(f.windows(2).all(|w| w[0] <= w[1]) && f[n_modes - 1] < 1500.0);
     // XᵀMX = I over every 7th mode (a spread across all slices).
     let cols: Vec<usize> = (0..n_modes).step_by(7).collect();
     let x = Mat::<f64>::from_fn(k.nrows(), cols.len(), |i, j| modes.shapes[(i, cols[j])]);
     let mut mx = Mat::<f64>::zeros(x.nrows(), x.ncols());
-    faer::sparse::linalg::matmul::sparse_dense_matmul(mx.as_mut(), faer::Accum::Replace, m.as_ref(), x.as_ref(), 1.0, faer::Par::Seq);
+    faer::sparse::linalg::matmul::sparse_dense_matmul(
+        mx.as_mut(),
+        faer::Accum::Replace,
+        m.as_ref(),
+        x.as_ref(),
+        1.0,
+        faer::Par::Seq,
+    );
     let g = x.transpose() * &mx;
     for i in 0..g.nrows() {
         for j in 0..g.ncols() {
             let want = if i == j { 1.0 } else { 0.0 };
-            assert!((g[(i, j)] - want).abs() < 1e-8, "XtMX[{i},{j}] = {:e}", g[(i, j)]);
+            assert!(
+                (g[(i, j)] - want).abs() < 1e-8,
+                "XtMX[{i},{j}] = {:e}",
+                g[(i, j)]
+            );
         }
     }
 }

@@ -272,7 +272,7 @@ fn box_grid(spec: &BoxSpec, cavity: Option<([f64; 3], [f64; 3])>) -> Result<TetM
     let coord = |p: [usize; 3]| {
         std::array::from_fn(|a| {
             let i = p[a] / 2;
-            if p[a] % 2 == 0 {
+            if p[a].is_multiple_of(2) {
                 lines[a][i]
             } else {
                 0.5 * (lines[a][i] + lines[a][i + 1])

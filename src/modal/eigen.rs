@@ -2,12 +2,22 @@
 //! with a proof that none was missed.
 //!
 //! Method (DESIGN §6): block shift-invert Lanczos ([`super::lanczos`]) on sparse LDLᵀ
-//! factorisations of K − σM ([`super::shift`]), with spectrum slicing — several shifts
-//! walking up the spectrum, each run responsible for about `slice_modes` eigenvalues —
-//! when many modes are wanted. Completeness is proved by Sylvester's law of inertia: the
-//! negative-pivot count of the LDLᵀ at every shift must equal the number of eigenvalues
-//! found below it, and at the cutoff σ_c = (2π f_cut)² it is reported as `sturm_count`.
-//! Any mismatch is an error ("found N of M modes"), never a silent gap.
+//! factorisations of K − σM ([`super::shift`]), with spectrum slicing when many modes are
+//! wanted. Every factorisation is also an *inertia checkpoint*: by Sylvester's law of
+//! inertia its negative-pivot count ν(σ) is the number of eigenvalues below σ, so each
+//! interval between two checkpoints is known to hold exactly ν(σᵢ) − ν(σᵢ₋₁) of them.
+//! The walk places a shift inside the lowest interval that still lacks modes (by a Weyl-law
+//! interpolation of the counts, aiming at about `slice_modes` new modes per run), runs
+//! Lanczos there in the M-orthogonal complement of the modes already accepted (locking, so
+//! nothing is found twice), and stops when every interval up to the goal holds as many
+//! accepted modes as its inertia says — which is the completeness proof. The count at the
+//! cutoff σ_c = (2π f_cut)² is reported as `sturm_count`. A mismatch is an error ("found N
+//! of M modes"), never a silent gap.
+//!
+//! Accepted eigenvalues are Rayleigh quotients xᵀKx / xᵀMx of the Ritz vectors: the Ritz
+//! value σ + 1/θ carries the rounding of the shift-invert operator, which grows with the
+//! distance from σ, whereas the Rayleigh quotient is accurate to the square of the vector's
+//! error.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -87,7 +97,8 @@ pub type Progress = Arc<dyn Fn(&str) + Send + Sync>;
 pub struct EigenOptions {
     /// Lanczos block size (default 24).
     pub block_size: usize,
-    /// Target number of new eigenvalues per shift when slicing (default 150).
+    /// Target number of new eigenvalues per Lanczos run when slicing (default 150); the
+    /// Lanczos basis is sized from it (about 3 vectors per wanted mode).
     pub slice_modes: usize,
     /// Convergence tolerance on the relative Ritz residual of θ = 1/(λ − σ) (default 1e-10).
     pub tol: f64,

@@ -57,8 +57,9 @@ pub(crate) struct RitzPair {
     pub vector: Vec<f64>,
 }
 
-/// Already accepted eigenvectors X (M-orthonormal) and M X: the run works in their
-/// M-orthogonal complement, so it neither finds them again nor spends steps on them.
+/// An M-orthonormal set of vectors X with M X: the Lanczos basis, or the already accepted
+/// eigenvectors (locked: the run works in their M-orthogonal complement, so it neither finds
+/// them again nor spends steps on them).
 #[derive(Clone, Copy)]
 pub(crate) struct Locked<'a> {
     pub x: MatRef<'a, f64>,
@@ -109,8 +110,10 @@ pub(crate) fn run(
         let (_r, bw) = orthonormalize(
             &mut w,
             &mut mw,
-            v.as_ref().subcols(0, 0),
-            mv.as_ref().subcols(0, 0),
+            Locked {
+                x: v.as_ref().subcols(0, 0),
+                mx: mv.as_ref().subcols(0, 0),
+            },
             locked,
             m,
             &mut rng,
@@ -174,8 +177,10 @@ pub(crate) fn run(
             let (r, _) = orthonormalize(
                 &mut w,
                 &mut mw,
-                v.as_ref().subcols(0, q),
-                mv.as_ref().subcols(0, q),
+                Locked {
+                    x: v.as_ref().subcols(0, q),
+                    mx: mv.as_ref().subcols(0, q),
+                },
                 locked,
                 m,
                 &mut rng,
@@ -377,8 +382,7 @@ fn gram(w: MatRef<'_, f64>, mw: MatRef<'_, f64>, par: Par) -> Mat<f64> {
 fn orthonormalize(
     w: &mut Mat<f64>,
     mw: &mut Mat<f64>,
-    v: MatRef<'_, f64>,
-    mv: MatRef<'_, f64>,
+    basis: Locked<'_>,
     locked: Option<Locked<'_>>,
     m: SparseColMatRef<'_, usize, f64>,
     rng: &mut StdRng,
@@ -444,7 +448,7 @@ fn orthonormalize(
             sparse_dense_matmul(mtail.as_mut(), Accum::Replace, m, tail.as_ref(), 1.0, par);
             for _ in 0..2 {
                 deflate(&mut tail, &mut mtail, locked, par);
-                project_out(&mut tail, &mut mtail, v, mv, par);
+                project_out(&mut tail, &mut mtail, basis.x, basis.mx, par);
                 let head = w_new.as_ref().subcols(0, n_good).to_owned();
                 let mhead = mw_new.as_ref().subcols(0, n_good).to_owned();
                 project_out(&mut tail, &mut mtail, head.as_ref(), mhead.as_ref(), par);
@@ -481,7 +485,7 @@ fn orthonormalize(
         // Heavy cancellation: project against V once more. The coupling this removes is at
         // rounding level after the caller's two full passes, so it is not added to T.
         deflate(w, mw, locked, par);
-        project_out(w, mw, v, mv, par);
+        project_out(w, mw, basis.x, basis.mx, par);
     }
     Ok((r_total, b))
 }

@@ -251,10 +251,10 @@ fn write_mode_shapes(
     let count = modes.len().min(limit);
     let mut names = Vec::with_capacity(count);
     let mut fields = Vec::with_capacity(count);
-    for j in 0..count {
+    for (j, f) in freqs.iter().enumerate().take(count) {
         let col: Vec<f64> = modes.shapes.col(j).iter().copied().collect();
         fields.push(dofmap.to_full(&col).map_err(|e| anyhow::anyhow!("{e}"))?);
-        names.push(format!("mode {} ({:.3} Hz)", j + 1, freqs[j]));
+        names.push(format!("mode {} ({f:.3} Hz)", j + 1));
     }
     let data: Vec<vtk::PointData<'_>> = names
         .iter()
