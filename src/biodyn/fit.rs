@@ -117,6 +117,20 @@ pub struct NelderMeadOptions {
     /// Restarts from the best point with a fresh simplex after convergence (stops early when a
     /// restart improves the value by less than `ftol_rel` relative).
     pub restarts: usize,
+    /// Called every `progress_every` evaluations with (evaluations so far, best value so far).
+    pub progress: Option<FitProgress>,
+    /// Evaluations between two progress calls.
+    pub progress_every: usize,
+}
+
+/// A progress callback of the fit: (evaluations so far, best objective value so far).
+#[derive(Clone)]
+pub struct FitProgress(pub std::sync::Arc<dyn Fn(usize, f64) + Send + Sync>);
+
+impl std::fmt::Debug for FitProgress {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("FitProgress(..)")
+    }
 }
 
 impl Default for NelderMeadOptions {
@@ -127,6 +141,8 @@ impl Default for NelderMeadOptions {
             ftol_rel: 1e-9,
             initial_step: 0.2,
             restarts: 4,
+            progress: None,
+            progress_every: 2000,
         }
     }
 }
@@ -157,10 +173,19 @@ pub fn nelder_mead(
 ) -> NelderMeadResult {
     let n = x0.len();
     let mut evals = 0usize;
+    let mut lowest = f64::INFINITY;
+    let every = opts.progress_every.max(1);
     let mut eval = |x: &[f64], evals: &mut usize| {
         *evals += 1;
         let v = f(x);
-        if v.is_nan() { f64::INFINITY } else { v }
+        let v = if v.is_nan() { f64::INFINITY } else { v };
+        lowest = lowest.min(v);
+        if let Some(p) = &opts.progress
+            && (*evals).is_multiple_of(every)
+        {
+            (p.0)(*evals, lowest);
+        }
+        v
     };
     let mut best_x = x0.to_vec();
     let mut best_f = eval(x0, &mut evals);

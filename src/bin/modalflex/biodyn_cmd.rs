@@ -4,7 +4,7 @@
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use modalflex::biodyn::csvio::{self, CsvLayout};
-use modalflex::biodyn::fit::{FitOptions, NelderMeadOptions, fit_phalanx};
+use modalflex::biodyn::fit::{FitOptions, FitProgress, NelderMeadOptions, fit_phalanx};
 use modalflex::biodyn::phalanx::unit_of;
 use modalflex::biodyn::plot::plot_responses_svg;
 use modalflex::biodyn::{
@@ -243,10 +243,20 @@ pub fn run_fit(a: FitArgs) -> Result<()> {
         nm: NelderMeadOptions {
             max_evals: a.max_evals,
             restarts: a.restarts,
+            progress: Some(FitProgress(std::sync::Arc::new(|evals, best| {
+                eprintln!("  {evals} evaluations, best err so far {best:.6e} kg");
+            }))),
             ..Default::default()
         },
         band_hz: Some(band),
     };
+    eprintln!(
+        "fitting {} to {} (at most {} evaluations, {} restarts)",
+        a.params.display(),
+        a.data.display(),
+        a.max_evals,
+        a.restarts
+    );
     let (fitted, res) = fit_phalanx(&start, &data, &bounds, &opts)
         .with_context(|| format!("fitting {} to {}", a.params.display(), a.data.display()))?;
     println!(

@@ -93,7 +93,14 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
     let progress = |msg: &str| eprintln!("{msg}");
     let t0 = Instant::now();
     progress(&format!("reading {}", a.mesh.display()));
-    let mesh = gmsh::read_msh(&a.mesh).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let bytes =
+        std::fs::read(&a.mesh).with_context(|| format!("cannot read {}", a.mesh.display()))?;
+    let (mesh, report) = gmsh::parse_msh(
+        &String::from_utf8_lossy(&bytes),
+        &a.mesh.display().to_string(),
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    progress(&format!("{}: {report}", a.mesh.display()));
     let t_read = t0.elapsed().as_secs_f64();
 
     let names: Vec<&str> = a.fix.iter().map(String::as_str).collect();
