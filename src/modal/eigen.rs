@@ -242,6 +242,7 @@ pub fn solve(
         opts,
         found: Vec::new(),
         checkpoints: Vec::new(),
+        below_zero: None,
         stats: EigenStats {
             factor_values: analysis.factor_len(),
             ..Default::default()
@@ -256,6 +257,7 @@ pub fn solve(
             let lambda_c = hz_to_lambda(max_hz);
             // A shift just below zero: any negative pivot there means K is not PSD.
             slicer.checkpoint_below_zero(-1e-4 * lambda_c)?;
+            slicer.below_zero = None; // not reused: free its memory
             let nu_c = slicer.checkpoint(lambda_c)?.0;
             slicer.say(format!(
                 "inertia at {max_hz} Hz: {nu_c} eigenvalues below the cutoff ({n} DOFs)"
@@ -326,6 +328,8 @@ struct Slicer<'a> {
     opts: &'a EigenOptions,
     found: Vec<RitzPair>,
     checkpoints: Vec<Checkpoint>,
+    /// The factor below zero, kept for the first run of a lowest-count walk.
+    below_zero: Option<ShiftedFactor<'a>>,
     stats: EigenStats,
     run_index: u64,
 }
@@ -382,6 +386,7 @@ impl<'a> Slicer<'a> {
                 negative: nu,
             });
         }
+        self.below_zero = Some(f);
         Ok(())
     }
 
@@ -514,7 +519,10 @@ impl<'a> Slicer<'a> {
     fn extend(&mut self, top: Checkpoint, count: usize) -> Result<(), EigenError> {
         let s = self.opts.slice_modes;
         if !top.used {
-            let fac = self.factor(top.sigma)?;
+            let fac = match self.below_zero.take() {
+                Some(f) if f.sigma == top.sigma => f,
+                _ => self.factor(top.sigma)?,
+            };
             let want = (count - top.nu + 1).min(s).max(1);
             self.run_at(
                 &fac,
