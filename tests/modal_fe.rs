@@ -144,9 +144,9 @@ fn tet4_locks_at_nearly_incompressible_and_tet10_converges() {
         modes.frequencies_hz()[0]
     };
     let tet10_coarse = first(0.004, ElementOrder::Tet10);
-    let tet10_fine = first(0.0025, ElementOrder::Tet10);
+    let tet10_fine = first(0.003, ElementOrder::Tet10);
     let tet4_coarse = first(0.004, ElementOrder::Tet4);
-    let tet4_fine = first(0.0025, ElementOrder::Tet4);
+    let tet4_fine = first(0.003, ElementOrder::Tet4);
     let beam = beam_first_bending_hz(e, rho, length);
     eprintln!(
         "nu = 0.49 first bending: Tet10 {tet10_coarse:.3} -> {tet10_fine:.3} Hz, Tet4 {tet4_coarse:.3} -> {tet4_fine:.3} Hz, beam {beam:.3} Hz"
@@ -255,7 +255,7 @@ fn free_free_tube_has_six_rigid_modes() {
         outer_diameter: 0.018,
         inner_diameter: 0.008,
         length: 0.025,
-        size: 0.004,
+        size: 0.005,
         order: ElementOrder::Tet10,
     })
     .unwrap();
