@@ -4,6 +4,7 @@
 
 use faer::sparse::SparseColMat;
 use faer::{Mat, Side};
+use modalflex::fe::element::{ElementRules, check_jacobians};
 use modalflex::fe::{DofMap, Material, assemble};
 use modalflex::mesh::generate::{TubeSpec, tube};
 use modalflex::mesh::gmsh::read_msh;
@@ -305,6 +306,15 @@ fn msh22_and_msh41_of_one_gmsh_mesh_give_identical_k_and_m() {
     let a = read_msh(&shipped("gmsh-tube-o2-v41.msh")).unwrap();
     let b = read_msh(&shipped("gmsh-tube-o2-v22.msh")).unwrap();
     assert_eq!(a.order, ElementOrder::Tet10);
+    // Gmsh's curved (isoparametric) Tet10 and ours: det J > 0 at every quadrature point of
+    // the stiffness and mass rules, in every element.
+    for mesh in [&a, &b] {
+        check_jacobians(mesh, &ElementRules::default_for(mesh.order)).unwrap();
+    }
+    for name in ["middle-phalanx-tet10.msh", "proximal-phalanx-tet10.msh"] {
+        let m = read_msh(&shipped(name)).unwrap();
+        check_jacobians(&m, &ElementRules::default_for(m.order)).unwrap();
+    }
     let mat = Material::new(1e6, 0.45, 1050.0).unwrap();
     let names: Vec<String> = a.node_sets.keys().cloned().collect();
     assert!(names.iter().any(|s| s == "bore"), "{names:?}");
