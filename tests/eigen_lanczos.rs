@@ -355,5 +355,8 @@ fn rejects_bad_options_and_indefinite_stiffness() {
     )
     .err()
     .unwrap();
-    assert!(err.to_string().contains("negative pivots"), "{err}");
+    assert!(
+        err.to_string().contains("not positive semi-definite"),
+        "{err}"
+    );
 }

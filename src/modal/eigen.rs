@@ -60,6 +60,16 @@ pub enum EigenError {
         /// Negative pivots found.
         negative: usize,
     },
+    /// The pencil has negative eigenvalues: K is not positive semi-definite.
+    #[error(
+        "K has {count} negative eigenvalues (lowest {lowest:e} rad^2/s^2): the stiffness is not positive semi-definite (bad elements or constraints?)"
+    )]
+    NotSemiDefinite {
+        /// Number of negative eigenvalues found.
+        count: usize,
+        /// The lowest of them (rad²/s²).
+        lowest: f64,
+    },
     /// The inertia count disagrees with the modes found: some were missed.
     #[error(
         "completeness check failed: found {found} of {expected} modes below {below_hz:.6} Hz (inertia count); the Lanczos runs missed some"
@@ -95,7 +105,10 @@ pub type Progress = Arc<dyn Fn(&str) + Send + Sync>;
 /// Numerical options of the eigen solution.
 #[derive(Clone)]
 pub struct EigenOptions {
-    /// Lanczos block size (default 24).
+    /// Lanczos block size (default 12, the fastest of 8, 12, 16, 24 and 32 measured on 9k-
+    /// to 87k-DOF Tet10 tubes). A block at least as large as an eigenvalue's multiplicity
+    /// finds all its copies in one run; with smaller blocks later runs find the rest, as the
+    /// inertia count demands.
     pub block_size: usize,
     /// Target number of new eigenvalues per Lanczos run when slicing (default 150); the
     /// Lanczos basis is sized from it (about 3 vectors per wanted mode).
@@ -113,7 +126,7 @@ pub struct EigenOptions {
 impl Default for EigenOptions {
     fn default() -> Self {
         EigenOptions {
-            block_size: 24,
+            block_size: 12,
             slice_modes: 150,
             tol: 1e-10,
             par: Par::rayon(0),
@@ -255,15 +268,21 @@ pub fn solve(
     match selection {
         ModeSelection::BelowFrequency { max_hz } => {
             let lambda_c = hz_to_lambda(max_hz);
-            // A shift just below zero: any negative pivot there means K is not PSD.
-            slicer.checkpoint_below_zero(-1e-4 * lambda_c)?;
-            slicer.below_zero = None; // not reused: free its memory
+            // No factorisation below zero: the first interval is (−∞, σ₁], whose count
+            // ν(σ₁) includes any negative eigenvalue, so the walk finds those too and the
+            // check after it refuses a stiffness that is not positive semi-definite.
+            slicer.checkpoints.push(Checkpoint {
+                sigma: f64::NEG_INFINITY,
+                nu: 0,
+                used: true,
+            });
             let nu_c = slicer.checkpoint(lambda_c)?.0;
             slicer.say(format!(
                 "inertia at {max_hz} Hz: {nu_c} eigenvalues below the cutoff ({n} DOFs)"
             ));
             slicer.walk(Goal::Below { lambda_c })?;
             slicer.check_count(lambda_c, nu_c)?;
+            slicer.check_semi_definite(1e-8 * lambda_c)?;
             Ok(slicer.finish(Some(nu_c), lambda_to_hz(lambda_c), usize::MAX))
         }
         ModeSelection::Lowest { count } => {
@@ -388,6 +407,24 @@ impl<'a> Slicer<'a> {
         }
         self.below_zero = Some(f);
         Ok(())
+    }
+
+    /// Refuses accepted eigenvalues below −`tol` (rad²/s²): K is then not positive
+    /// semi-definite (rigid modes sit at rounding level around zero, far inside `tol`).
+    fn check_semi_definite(&self, tol: f64) -> Result<(), EigenError> {
+        let negative: Vec<f64> = self
+            .found
+            .iter()
+            .map(|p| p.lambda)
+            .filter(|&l| l < -tol)
+            .collect();
+        if negative.is_empty() {
+            return Ok(());
+        }
+        Err(EigenError::NotSemiDefinite {
+            count: negative.len(),
+            lowest: negative.iter().copied().fold(f64::INFINITY, f64::min),
+        })
     }
 
     fn found_below(&self, sigma: f64) -> usize {
@@ -724,7 +761,9 @@ fn interpolate(a: f64, n_a: usize, b: f64, n_b: usize, target: usize, floor: f64
     let t = (target as f64 / span).clamp(0.02, 0.98);
     let p = |x: f64| x.max(0.0).powf(1.5);
     let sigma = (p(a0) + t * (p(b) - p(a0))).powf(2.0 / 3.0);
-    let lo = a.max(floor);
+    // The shifts stay above zero: a stiffness is positive semi-definite (and one that is not
+    // is refused after the walk), and the first checkpoint may be at −∞.
+    let lo = a.max(floor).max(0.0);
     let width = b - lo;
     sigma.clamp(lo + 0.02 * width, b - 0.02 * width)
 }
