@@ -478,7 +478,7 @@ impl<'a> Slicer<'a> {
                 let top = *self
                     .checkpoints
                     .last()
-                    .expect("a checkpoint below zero exists");
+                    .expect("the walk starts from a checkpoint at or below zero");
                 match goal {
                     Goal::Below { .. } => return Ok(top.sigma),
                     Goal::Lowest { count } if top.nu >= count => return Ok(top.sigma),
