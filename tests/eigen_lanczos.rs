@@ -6,6 +6,8 @@
 //! λ = (6/h²)(1 − cos θ)/(2 + cos θ). On a cube grid the spectrum is full of exact
 //! degeneracies (multiplicity 3 and 6) — the hard case for Lanczos.
 
+mod modal_common;
+
 use faer::sparse::{SparseColMat, Triplet};
 use modalflex::modal::eigen::{EigenOptions, ModeSelection, lambda_to_hz, solve};
 
@@ -188,27 +190,7 @@ fn cube_spectrum_slicing_many_shifts() {
     assert_eq!(modes.sturm_count, Some(count));
     assert_spectrum(&modes.eigenvalues, &exact[..count], 1e-9);
     // M-orthonormality across slices.
-    let x = &modes.shapes;
-    let mut mx = faer::Mat::<f64>::zeros(x.nrows(), x.ncols());
-    faer::sparse::linalg::matmul::sparse_dense_matmul(
-        mx.as_mut(),
-        faer::Accum::Replace,
-        m.as_ref(),
-        x.as_ref(),
-        1.0,
-        faer::Par::Seq,
-    );
-    let g = x.transpose() * &mx;
-    for i in 0..g.nrows() {
-        for j in 0..g.ncols() {
-            let want = if i == j { 1.0 } else { 0.0 };
-            assert!(
-                (g[(i, j)] - want).abs() < 1e-8,
-                "XtMX[{i},{j}] = {}",
-                g[(i, j)]
-            );
-        }
-    }
+    modal_common::assert_m_orthonormal(m.as_ref(), &modes.shapes, 1e-8);
 }
 
 #[test]

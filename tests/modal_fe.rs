@@ -2,6 +2,8 @@
 //! against references that share none of the eigen code: closed-form beam and shaft
 //! frequencies, and a dense generalised eigen solve (Cholesky reduction, faer's dense EVD).
 
+mod modal_common;
+
 use faer::sparse::SparseColMat;
 use faer::{Mat, Side};
 use modalflex::fe::element::{ElementRules, check_jacobians};
@@ -378,24 +380,5 @@ fn soft_tissue_tube_has_over_a_thousand_modes_below_1500_hz() {
     // XᵀMX = I over every 7th mode (a spread across all slices).
     let cols: Vec<usize> = (0..n_modes).step_by(7).collect();
     let x = Mat::<f64>::from_fn(k.nrows(), cols.len(), |i, j| modes.shapes[(i, cols[j])]);
-    let mut mx = Mat::<f64>::zeros(x.nrows(), x.ncols());
-    faer::sparse::linalg::matmul::sparse_dense_matmul(
-        mx.as_mut(),
-        faer::Accum::Replace,
-        m.as_ref(),
-        x.as_ref(),
-        1.0,
-        faer::Par::Seq,
-    );
-    let g = x.transpose() * &mx;
-    for i in 0..g.nrows() {
-        for j in 0..g.ncols() {
-            let want = if i == j { 1.0 } else { 0.0 };
-            assert!(
-                (g[(i, j)] - want).abs() < 1e-8,
-                "XtMX[{i},{j}] = {:e}",
-                g[(i, j)]
-            );
-        }
-    }
+    modal_common::assert_m_orthonormal(m.as_ref(), &x, 1e-8);
 }

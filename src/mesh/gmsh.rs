@@ -181,6 +181,16 @@ struct Parser<'a> {
 }
 
 /// Tokens of one line, with errors that name the line.
+/// Bookkeeping of a blocked MSH 4.1 section: what its header announced and what its blocks
+/// have held so far.
+struct Blocks {
+    item: &'static str,
+    line: usize,
+    n_blocks: usize,
+    n_items: usize,
+    total: usize,
+}
+
 struct Tokens<'a> {
     it: std::str::SplitWhitespace<'a>,
     line: usize,
@@ -470,18 +480,56 @@ impl<'a> Parser<'a> {
         self.node_lines.push(line);
     }
 
+    /// Reads the header of a blocked MSH 4.1 section (`$Nodes`, `$Elements`): number of
+    /// blocks, number of items, minimum and maximum tag. `item` is "node" or "element".
+    fn block_header(&mut self, item: &'static str, section: &str) -> Result<Blocks, MeshError> {
+        let mut t = self.tokens(&format!("the {section} header"))?;
+        let line = t.line;
+        let n_blocks: usize = t.next(&format!("number of {item} blocks"))?;
+        let n_items: usize = t.next(&format!("number of {item}s"))?;
+        let _: u64 = t.next(&format!("minimum {item} tag"))?;
+        let _: u64 = t.next(&format!("maximum {item} tag"))?;
+        Ok(Blocks {
+            item,
+            line,
+            n_blocks,
+            n_items,
+            total: 0,
+        })
+    }
+
+    /// Counts a block of `count` items, refusing more items than the section header announced
+    /// (before any of them is read, so a corrupt count cannot make us allocate or read on).
+    fn add_block(&self, b: &mut Blocks, count: usize, line: usize) -> Result<(), MeshError> {
+        b.total = b.total.saturating_add(count);
+        if b.total > b.n_items {
+            let (item, n) = (b.item, b.n_items);
+            return Err(self.err(
+                line,
+                format!("{item} blocks hold more {item}s than the {n} in the header"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// After the last block: the blocks must hold exactly the announced number of items.
+    fn check_blocks(&self, b: &Blocks) -> Result<(), MeshError> {
+        if b.total != b.n_items {
+            let (item, n, total) = (b.item, b.n_items, b.total);
+            return Err(self.err(
+                b.line,
+                format!("header says {n} {item}s, the blocks hold {total}"),
+            ));
+        }
+        Ok(())
+    }
+
     fn nodes41(&mut self, start: usize) -> Result<(), MeshError> {
         if self.seen_nodes.replace(start).is_some() {
             return Err(self.err(start, "second $Nodes section"));
         }
-        let mut t = self.tokens("the $Nodes header")?;
-        let hline = t.line;
-        let n_blocks: usize = t.next("number of node blocks")?;
-        let n_nodes: usize = t.next("number of nodes")?;
-        let _: u64 = t.next("minimum node tag")?;
-        let _: u64 = t.next("maximum node tag")?;
-        let mut total = 0usize;
-        for b in 0..n_blocks {
+        let mut blocks = self.block_header("node", "$Nodes")?;
+        for b in 0..blocks.n_blocks {
             let mut t = self.tokens("a node block header")?;
             let bline = t.line;
             let dim: usize = t.next("entity dimension")?;
@@ -495,13 +543,7 @@ impl<'a> Parser<'a> {
                     format!("bad node block {b}: dimension {dim}, parametric {parametric}"),
                 ));
             }
-            total = total.saturating_add(count);
-            if total > n_nodes {
-                return Err(self.err(
-                    bline,
-                    format!("node blocks hold more nodes than the {n_nodes} in the header"),
-                ));
-            }
+            self.add_block(&mut blocks, count, bline)?;
             let first = self.node_tags.len();
             for _ in 0..count {
                 let mut t = self.tokens("a node tag")?;
@@ -523,12 +565,7 @@ impl<'a> Parser<'a> {
                 self.node_lines[first + i] = line;
             }
         }
-        if total != n_nodes {
-            return Err(self.err(
-                hline,
-                format!("header says {n_nodes} nodes, the blocks hold {total}"),
-            ));
-        }
+        self.check_blocks(&blocks)?;
         self.expect_end("Nodes", " (wrong node count?)")
     }
 
@@ -558,14 +595,8 @@ impl<'a> Parser<'a> {
         if self.seen_elements.replace(start).is_some() {
             return Err(self.err(start, "second $Elements section"));
         }
-        let mut t = self.tokens("the $Elements header")?;
-        let hline = t.line;
-        let n_blocks: usize = t.next("number of element blocks")?;
-        let n_elements: usize = t.next("number of elements")?;
-        let _: u64 = t.next("minimum element tag")?;
-        let _: u64 = t.next("maximum element tag")?;
-        let mut total = 0usize;
-        for _ in 0..n_blocks {
+        let mut blocks = self.block_header("element", "$Elements")?;
+        for _ in 0..blocks.n_blocks {
             let mut t = self.tokens("an element block header")?;
             let bline = t.line;
             let dim: i32 = t.next("entity dimension")?;
@@ -573,15 +604,7 @@ impl<'a> Parser<'a> {
             let gtype: i32 = t.next("element type")?;
             let count: usize = t.next("number of elements in block")?;
             t.end("the element block header")?;
-            total = total.saturating_add(count);
-            if total > n_elements {
-                return Err(self.err(
-                    bline,
-                    format!(
-                        "element blocks hold more elements than the {n_elements} in the header"
-                    ),
-                ));
-            }
+            self.add_block(&mut blocks, count, bline)?;
             let kind = Kind::from_type(gtype);
             if let Some(k) = kind
                 && k.dim() != dim
@@ -619,12 +642,7 @@ impl<'a> Parser<'a> {
                 });
             }
         }
-        if total != n_elements {
-            return Err(self.err(
-                hline,
-                format!("header says {n_elements} elements, the blocks hold {total}"),
-            ));
-        }
+        self.check_blocks(&blocks)?;
         self.expect_end("Elements", " (wrong element count?)")
     }
 

@@ -24,7 +24,7 @@ use std::time::Instant;
 
 use faer::sparse::SparseColMatRef;
 use faer::sparse::linalg::matmul::sparse_dense_matmul;
-use faer::{Accum, Mat, Par};
+use faer::{Accum, Mat, MatRef, Par};
 
 use super::lanczos::{self, Locked, LowerGoal, RitzPair, RunConfig, UpperGoal};
 use super::shift::{ShiftAnalysis, ShiftedFactor};
@@ -622,17 +622,7 @@ impl<'a> Slicer<'a> {
             .collect();
         let nl = lock.len();
         let x = Mat::<f64>::from_fn(n, nl, |i, j| self.found[lock[j]].vector[i]);
-        let mut mx = Mat::<f64>::zeros(n, nl);
-        if nl > 0 {
-            sparse_dense_matmul(
-                mx.as_mut(),
-                Accum::Replace,
-                self.m,
-                x.as_ref(),
-                1.0,
-                self.opts.par,
-            );
-        }
+        let mx = sparse_times(self.m, x.as_ref(), self.opts.par);
         let locked = (nl > 0).then(|| Locked {
             x: x.as_ref(),
             mx: mx.as_ref(),
@@ -685,24 +675,8 @@ impl<'a> Slicer<'a> {
             return (pairs, 0.0);
         }
         let x = Mat::<f64>::from_fn(n, kk, |i, j| pairs[j].vector[i]);
-        let mut kx = Mat::<f64>::zeros(n, kk);
-        let mut mx = Mat::<f64>::zeros(n, kk);
-        sparse_dense_matmul(
-            kx.as_mut(),
-            Accum::Replace,
-            self.k,
-            x.as_ref(),
-            1.0,
-            self.opts.par,
-        );
-        sparse_dense_matmul(
-            mx.as_mut(),
-            Accum::Replace,
-            self.m,
-            x.as_ref(),
-            1.0,
-            self.opts.par,
-        );
+        let kx = sparse_times(self.k, x.as_ref(), self.opts.par);
+        let mx = sparse_times(self.m, x.as_ref(), self.opts.par);
         let mut worst = 0.0f64;
         for (j, p) in pairs.iter_mut().enumerate() {
             let xkx: f64 = (0..n).map(|i| x[(i, j)] * kx[(i, j)]).sum();
@@ -768,6 +742,15 @@ fn interpolate(a: f64, n_a: usize, b: f64, n_b: usize, target: usize, floor: f64
     sigma.clamp(lo + 0.02 * width, b - 0.02 * width)
 }
 
+/// A·X for a sparse A and a dense block X (an empty X gives an empty product).
+fn sparse_times(a: SparseColMatRef<'_, usize, f64>, x: MatRef<'_, f64>, par: Par) -> Mat<f64> {
+    let mut ax = Mat::<f64>::zeros(a.nrows(), x.ncols());
+    if x.ncols() > 0 {
+        sparse_dense_matmul(ax.as_mut(), Accum::Replace, a, x, 1.0, par);
+    }
+    ax
+}
+
 /// max_i ‖Kφ_i − λ_i Mφ_i‖ / (‖Kφ_i‖ + |λ_i| ‖Mφ_i‖).
 pub fn relative_residual(
     k: SparseColMatRef<'_, usize, f64>,
@@ -781,10 +764,8 @@ pub fn relative_residual(
     if kk == 0 {
         return 0.0;
     }
-    let mut kx = Mat::<f64>::zeros(n, kk);
-    let mut mx = Mat::<f64>::zeros(n, kk);
-    sparse_dense_matmul(kx.as_mut(), Accum::Replace, k, shapes.as_ref(), 1.0, par);
-    sparse_dense_matmul(mx.as_mut(), Accum::Replace, m, shapes.as_ref(), 1.0, par);
+    let kx = sparse_times(k, shapes.as_ref(), par);
+    let mx = sparse_times(m, shapes.as_ref(), par);
     (0..kk)
         .map(|j| {
             let l = eigenvalues[j];
