@@ -342,3 +342,42 @@ fn rejects_bad_options_and_indefinite_stiffness() {
         "{err}"
     );
 }
+
+#[test]
+fn shift_exactly_on_an_eigenvalue_is_nudged_and_counts_consistently() {
+    use modalflex::modal::shift::ShiftAnalysis;
+    // K = diag(1, 2, ..., 8), M = I: K − 2M has an exact zero pivot.
+    let n = 8;
+    let tk: Vec<_> = (0..n).map(|i| Triplet::new(i, i, (i + 1) as f64)).collect();
+    let tm: Vec<_> = (0..n).map(|i| Triplet::new(i, i, 1.0)).collect();
+    let k = SparseColMat::try_new_from_triplets(n, n, &tk).unwrap();
+    let m = SparseColMat::try_new_from_triplets(n, n, &tm).unwrap();
+    let a = ShiftAnalysis::new(k.as_ref(), m.as_ref()).unwrap();
+    let f = a.factor(2.0, faer::Par::Seq).unwrap();
+    assert!(f.sigma != 2.0, "shift not nudged: {}", f.sigma);
+    assert!((f.sigma - 2.0).abs() < 1e-6, "nudged too far: {}", f.sigma);
+    // The nudge goes up, so the eigenvalue 2 now counts below the shift.
+    assert_eq!(f.negative_pivots, 2);
+    let mut rhs = faer::Mat::<f64>::from_fn(n, 1, |i, _| (i + 1) as f64);
+    f.solve_in_place(rhs.as_mut(), faer::Par::Seq);
+    assert!((0..n).all(|i| rhs[(i, 0)].is_finite()));
+    // A cutoff exactly on an eigenvalue: the modes strictly below it and the inertia count
+    // must agree, whichever side the boundary eigenvalue is put on.
+    let max_hz = 3.0f64.sqrt() / (2.0 * std::f64::consts::PI);
+    let modes = solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::BelowFrequency { max_hz },
+        &EigenOptions {
+            block_size: 2,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(modes.sturm_count, Some(modes.eigenvalues.len()));
+    assert!(
+        modes.eigenvalues.len() == 2 || modes.eigenvalues.len() == 3,
+        "{:?}",
+        modes.eigenvalues
+    );
+}
