@@ -180,7 +180,6 @@ struct Parser<'a> {
     seen_elements: Option<usize>,
 }
 
-/// Tokens of one line, with errors that name the line.
 /// Bookkeeping of a blocked MSH 4.1 section: what its header announced and what its blocks
 /// have held so far.
 struct Blocks {
@@ -191,6 +190,7 @@ struct Blocks {
     total: usize,
 }
 
+/// Tokens of one line, with errors that name the line.
 struct Tokens<'a> {
     it: std::str::SplitWhitespace<'a>,
     line: usize,
