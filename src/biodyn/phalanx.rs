@@ -46,7 +46,7 @@
 //! With the Table 2 parameters and Table 1 lengths (`models/index-finger/*.toml`) the lowest
 //! three free frequencies are, in Hz and as ω = 2πf in rad/s:
 //!
-//! | model     | ours f1, f2, f3 [Hz]   | ours ω1, ω2, ω3 [rad/s]  | Table 1 "Hz"  |
+//! | model     | ours f1, f2, f3 \[Hz\] | ours ω1, ω2, ω3 \[rad/s\] | Table 1 "Hz"  |
 //! |-----------|------------------------|--------------------------|---------------|
 //! | 1-Phalanx | 7.915, 57.19, 170.66   | 49.73, 359.33, 1072.27   | 49, 359, 1072 |
 //! | 2-Phalanx | 6.435, 65.51, 112.55   | 40.43, 411.61, 707.16    | 40, 425, 591  |

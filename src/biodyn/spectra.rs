@@ -29,7 +29,7 @@ impl Default for WelchOptions {
     }
 }
 
-/// Periodic Hann window of length n (the Welch/FFT convention: w[k] = sin²(πk/n)).
+/// Periodic Hann window of length n (the Welch/FFT convention: `w[k] = sin²(πk/n)`).
 pub fn hann(n: usize) -> Vec<f64> {
     (0..n)
         .map(|k| (PI * k as f64 / n as f64).sin().powi(2))
