@@ -104,6 +104,35 @@ fn modes_writes_the_json_contract_matrices_and_mode_shapes() {
         )),
         "{stdout}"
     );
+    // Effective masses: one per mode and direction, non-negative, summing to what the JSON
+    // reports as captured, which cannot exceed the mass moving with the clamped bore.
+    for c in ["x", "y", "z"] {
+        let per_mode: Vec<f64> = doc["effective_mass_kg"][c]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        assert_eq!(per_mode.len(), f.len());
+        assert_eq!(
+            doc["participation_factors"][c].as_array().unwrap().len(),
+            f.len()
+        );
+        assert!(per_mode.iter().all(|&m| m >= 0.0));
+        let sum: f64 = per_mode.iter().sum();
+        let captured = doc["effective_mass_captured_kg"][c].as_f64().unwrap();
+        let moving = doc["moving_mass_kg"][c].as_f64().unwrap();
+        let total = doc["mass_kg"].as_f64().unwrap();
+        assert!(
+            (sum - captured).abs() <= 1e-12 * moving,
+            "{c}: {sum} vs {captured}"
+        );
+        assert!(
+            captured > 0.0 && captured < moving && moving < total,
+            "{c}: {captured} {moving} {total}"
+        );
+    }
+    assert!(stdout.contains("effective mass of these modes"), "{stdout}");
     // The exported matrices are the free-DOF pencil, with the size the JSON reports.
     let dofs = doc["dofs"].as_u64().unwrap() as usize;
     for name in ["K.mtx", "M.mtx"] {

@@ -137,6 +137,15 @@ impl DofMap {
         self.global_of.get(dof).map(|&g| (g / 3, g % 3))
     }
 
+    /// Influence vectors of rigid base translations: an n_free × 3 matrix whose column c is 1
+    /// on the free DOFs of component c (x, y, z) and 0 elsewhere — how the free DOFs follow a
+    /// unit translation of the fixed ones (see [`crate::modal::participation`](mod@crate::modal::participation)).
+    pub fn translation_influence(&self) -> faer::Mat<f64> {
+        faer::Mat::from_fn(self.n_free(), 3, |d, c| {
+            if self.global_of[d] % 3 == c { 1.0 } else { 0.0 }
+        })
+    }
+
     /// True if every component of `node` is fixed.
     pub fn is_node_fixed(&self, node: usize) -> bool {
         (0..3).all(|c| self.free_dof(node, c).is_none())

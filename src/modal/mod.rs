@@ -3,6 +3,8 @@
 
 pub mod eigen;
 pub(crate) mod lanczos;
+pub mod participation;
 pub mod shift;
 
 pub use eigen::{EigenError, EigenOptions, ModeSelection, Modes};
+pub use participation::{Participation, participation};

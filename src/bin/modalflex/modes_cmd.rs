@@ -8,6 +8,7 @@ use clap::Args;
 use modalflex::fe::{AssemblyPlan, DofMap, Material, element::mesh_volume, write_matrix_market};
 use modalflex::mesh::{TetMesh, gmsh, vtk};
 use modalflex::modal::eigen::{self, EigenOptions, ModeSelection, Modes};
+use modalflex::modal::participation;
 use serde_json::json;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -156,6 +157,15 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
         .with_context(|| format!("modal analysis of {}", a.mesh.display()))?;
     let t_eigen = t2.elapsed().as_secs_f64();
     let freqs = modes.frequencies_hz();
+    // Effective masses for base translations: how much of the mass moving with the clamped
+    // sets these modes carry (the measure of what the truncation keeps).
+    let part = participation(
+        m.as_ref(),
+        modes.shapes.as_ref(),
+        dofmap.translation_influence().as_ref(),
+        opts.par,
+    )?;
+    let captured = part.captured_mass();
 
     // Report.
     let mut out = std::io::stdout().lock();
@@ -182,6 +192,15 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
             modes.stats.max_relative_residual
         )?,
     }
+    let share = |c: usize| 100.0 * captured[c] / part.moving_mass[c].max(f64::MIN_POSITIVE);
+    writeln!(
+        out,
+        "effective mass of these modes (base translation): x {:.2} %, y {:.2} %, z {:.2} % of the {:.4e} kg that moves with the base",
+        share(0),
+        share(1),
+        share(2),
+        part.moving_mass[0]
+    )?;
     drop(out);
 
     // Outputs (each atomic).
@@ -221,12 +240,22 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
             "verified_below_hz": modes.verified_below_hz,
             "timing_s": { "read": t_read, "assemble": t_assemble, "eigen": t_eigen },
             "eigen": modes.stats,
+            "participation_factors": per_direction(&part.factors),
+            "effective_mass_kg": per_direction(&part.effective_mass),
+            "effective_mass_captured_kg": { "x": captured[0], "y": captured[1], "z": captured[2] },
+            "moving_mass_kg": { "x": part.moving_mass[0], "y": part.moving_mass[1], "z": part.moving_mass[2] },
         });
         let text = serde_json::to_string_pretty(&doc)? + "\n";
         modalflex::io::write_string_atomic(path, &text).map_err(|e| anyhow::anyhow!("{e}"))?;
         eprintln!("wrote {}", path.display());
     }
     Ok(())
+}
+
+/// A modes × 3 matrix as a JSON object of three per-mode arrays `x`, `y`, `z`.
+fn per_direction(a: &faer::Mat<f64>) -> serde_json::Value {
+    let col = |c: usize| (0..a.nrows()).map(|i| a[(i, c)]).collect::<Vec<f64>>();
+    json!({ "x": col(0), "y": col(1), "z": col(2) })
 }
 
 /// The directory an output goes to must exist (checked before any work is done).
