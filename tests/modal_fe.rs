@@ -285,6 +285,14 @@ fn free_free_tube_has_six_rigid_modes() {
     for (l, d) in modes.eigenvalues[6..].iter().zip(&dense[6..16]) {
         assert!((l - d).abs() / d < 1e-8, "{l} vs {d}");
     }
+    // Residuals: the per-mode relative residual leaves the rigid modes out (there it would be
+    // rounding over rounding, ~1); the backward error covers them.
+    assert!(
+        modes.stats.max_relative_residual < 1e-6,
+        "{:?}",
+        modes.stats
+    );
+    assert!(modes.stats.max_backward_error < 1e-10, "{:?}", modes.stats);
     // With a cutoff the six rigid modes are counted by inertia too.
     let below = solve(
         k.as_ref(),

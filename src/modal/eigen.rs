@@ -147,8 +147,12 @@ pub struct EigenStats {
     pub lanczos_steps: usize,
     /// Largest Lanczos basis used (columns).
     pub max_basis: usize,
-    /// Largest relative residual ‖Kφ − λMφ‖ / (‖Kφ‖ + |λ|‖Mφ‖) over the returned modes.
+    /// Largest relative residual ‖Kφ − λMφ‖ / (‖Kφ‖ + |λ|‖Mφ‖) over the returned modes
+    /// that are not rigid-body modes (see [`residuals`]).
     pub max_relative_residual: f64,
+    /// Largest normwise backward error ‖Kφ − λMφ‖ / ((‖K‖ + |λ| ‖M‖) ‖φ‖) over all
+    /// returned modes, rigid ones included (see [`residuals`]).
+    pub max_backward_error: f64,
     /// Stored values of one LDLᵀ factor (memory: 8 bytes each).
     pub factor_values: usize,
 }
@@ -714,8 +718,9 @@ impl<'a> Slicer<'a> {
         let kk = self.found.len();
         let shapes = Mat::<f64>::from_fn(n, kk, |i, j| self.found[j].vector[i]);
         let eigenvalues: Vec<f64> = self.found.iter().map(|p| p.lambda).collect();
-        self.stats.max_relative_residual =
-            relative_residual(self.k, self.m, &shapes, &eigenvalues, self.opts.par);
+        let res = residuals(self.k, self.m, &shapes, &eigenvalues, self.opts.par);
+        self.stats.max_relative_residual = res.relative;
+        self.stats.max_backward_error = res.backward;
         Modes {
             eigenvalues,
             shapes,
@@ -751,33 +756,80 @@ fn sparse_times(a: SparseColMatRef<'_, usize, f64>, x: MatRef<'_, f64>, par: Par
     ax
 }
 
-/// max_i ‖Kφ_i − λ_i Mφ_i‖ / (‖Kφ_i‖ + |λ_i| ‖Mφ_i‖).
-pub fn relative_residual(
+/// The residuals of each pair: (‖Kφ − λMφ‖₂, ‖Kφ‖₂, ‖Mφ‖₂, ‖φ‖₂).
+fn residual_norms(
     k: SparseColMatRef<'_, usize, f64>,
     m: SparseColMatRef<'_, usize, f64>,
     shapes: &Mat<f64>,
     eigenvalues: &[f64],
     par: Par,
-) -> f64 {
-    let n = shapes.nrows();
-    let kk = shapes.ncols();
-    if kk == 0 {
-        return 0.0;
-    }
+) -> Vec<[f64; 4]> {
     let kx = sparse_times(k, shapes.as_ref(), par);
     let mx = sparse_times(m, shapes.as_ref(), par);
-    (0..kk)
+    (0..shapes.ncols())
         .map(|j| {
             let l = eigenvalues[j];
-            let (mut r, mut nk, mut nm) = (0.0, 0.0, 0.0);
-            for i in 0..n {
-                let a = kx[(i, j)];
-                let b = mx[(i, j)];
-                r += (a - l * b).powi(2);
-                nk += a * a;
-                nm += b * b;
+            let mut s = [0.0; 4];
+            for i in 0..shapes.nrows() {
+                let (a, b) = (kx[(i, j)], mx[(i, j)]);
+                s[0] += (a - l * b).powi(2);
+                s[1] += a * a;
+                s[2] += b * b;
+                s[3] += shapes[(i, j)].powi(2);
             }
-            r.sqrt() / (nk.sqrt() + l.abs() * nm.sqrt()).max(f64::MIN_POSITIVE)
+            s.map(f64::sqrt)
         })
+        .collect()
+}
+
+/// Residual measures of eigenpairs (λ_i, φ_i), both dimensionless.
+///
+/// * `relative`: max_i ‖Kφ_i − λ_i Mφ_i‖ / (‖Kφ_i‖ + |λ_i| ‖Mφ_i‖) over the elastic modes —
+///   the accuracy of each pair relative to its own size, the strict measure for the modes
+///   that matter. Rigid-body modes (|λ| below 1e-10 ‖K‖₁/‖M‖₁, far below any elastic mode)
+///   are left out: there Kφ and λMφ are both rounding-level and their ratio is ~1 whatever
+///   the accuracy.
+/// * `backward`: max_i ‖Kφ_i − λ_i Mφ_i‖₂ / ((‖K‖₁ + |λ_i| ‖M‖₁) ‖φ_i‖₂) over all pairs —
+///   the normwise backward error (Higham & Higham, 1998), the relative perturbation of K and
+///   M for which the pair is exact; meaningful for rigid modes too. The 1-norm bounds the
+///   2-norm of a symmetric matrix from above, so this is at most the 2-norm backward error.
+pub fn residuals(
+    k: SparseColMatRef<'_, usize, f64>,
+    m: SparseColMatRef<'_, usize, f64>,
+    shapes: &Mat<f64>,
+    eigenvalues: &[f64],
+    par: Par,
+) -> Residuals {
+    let (norm_k, norm_m) = (one_norm(k), one_norm(m));
+    let rigid = 1e-10 * norm_k / norm_m.max(f64::MIN_POSITIVE);
+    let mut out = Residuals::default();
+    for ([r, nk, nm, nx], &l) in residual_norms(k, m, shapes, eigenvalues, par)
+        .iter()
+        .zip(eigenvalues)
+    {
+        let tiny = f64::MIN_POSITIVE;
+        if l.abs() > rigid {
+            out.relative = out.relative.max(r / (nk + l.abs() * nm).max(tiny));
+        }
+        out.backward = out
+            .backward
+            .max(r / ((norm_k + l.abs() * norm_m) * nx).max(tiny));
+    }
+    out
+}
+
+/// The two residual measures of [`residuals`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Residuals {
+    /// Largest relative residual over the elastic modes.
+    pub relative: f64,
+    /// Largest normwise backward error over all modes.
+    pub backward: f64,
+}
+
+/// ‖A‖₁: the largest absolute column sum.
+fn one_norm(a: SparseColMatRef<'_, usize, f64>) -> f64 {
+    (0..a.ncols())
+        .map(|j| a.val_of_col(j).iter().map(|v| v.abs()).sum::<f64>())
         .fold(0.0, f64::max)
 }

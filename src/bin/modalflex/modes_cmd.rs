@@ -178,28 +178,35 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
     match (selection, modes.sturm_count) {
         (ModeSelection::BelowFrequency { max_hz }, Some(nu)) => writeln!(
             out,
-            "found {} of {nu} modes below {max_hz} Hz (inertia count); eigen {t_eigen:.2} s, {} shifts, {} factorisations, max relative residual {:.1e}",
+            "found {} of {nu} modes below {max_hz} Hz (inertia count); eigen {t_eigen:.2} s, {} shifts, {} factorisations, max relative residual {:.1e} (backward error {:.1e})",
             modes.len(),
             modes.stats.shifts_hz.len(),
             modes.stats.factorizations,
-            modes.stats.max_relative_residual
+            modes.stats.max_relative_residual,
+            modes.stats.max_backward_error
         )?,
         _ => writeln!(
             out,
-            "found the {} lowest modes (complete below {:.6} Hz by inertia count); eigen {t_eigen:.2} s, max relative residual {:.1e}",
+            "found the {} lowest modes (complete below {:.6} Hz by inertia count); eigen {t_eigen:.2} s, max relative residual {:.1e} (backward error {:.1e})",
             modes.len(),
             modes.verified_below_hz,
-            modes.stats.max_relative_residual
+            modes.stats.max_relative_residual,
+            modes.stats.max_backward_error
         )?,
     }
     let share = |c: usize| 100.0 * captured[c] / part.moving_mass[c].max(f64::MIN_POSITIVE);
     writeln!(
         out,
-        "effective mass of these modes (base translation): x {:.2} %, y {:.2} %, z {:.2} % of the {:.4e} kg that moves with the base",
+        "effective mass of these modes (base translation): x {:.2} %, y {:.2} %, z {:.2} % of the {:.4e} kg that moves with {}",
         share(0),
         share(1),
         share(2),
-        part.moving_mass[0]
+        part.moving_mass[0],
+        if a.fix.is_empty() {
+            "a rigid translation (free body: the rigid modes carry it all)"
+        } else {
+            "the fixed sets"
+        }
     )?;
     drop(out);
 
