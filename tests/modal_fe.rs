@@ -4,8 +4,8 @@
 
 mod modal_common;
 
-use faer::sparse::SparseColMat;
-use faer::{Mat, Side};
+use faer::Mat;
+use modal_common::dense_eigenvalues;
 use modalflex::fe::element::{ElementRules, check_jacobians};
 use modalflex::fe::{DofMap, Material, assemble};
 use modalflex::mesh::generate::{TubeSpec, tube};
@@ -176,19 +176,6 @@ fn tet4_locks_at_nearly_incompressible_and_tet10_converges() {
 }
 
 /// Dense reference: all eigenpairs of K x = λ M x by Cholesky reduction C = L⁻¹ K L⁻ᵀ.
-fn dense_eigenvalues(k: &SparseColMat<usize, f64>, m: &SparseColMat<usize, f64>) -> Vec<f64> {
-    let kd: Mat<f64> = k.as_ref().to_dense();
-    let md: Mat<f64> = m.as_ref().to_dense();
-    let llt = md.llt(Side::Lower).unwrap();
-    let l = llt.L();
-    let mut c = kd.clone();
-    l.solve_lower_triangular_in_place(c.as_mut());
-    let mut c = c.transpose().to_owned();
-    l.solve_lower_triangular_in_place(c.as_mut());
-    let c = Mat::<f64>::from_fn(c.nrows(), c.ncols(), |i, j| 0.5 * (c[(i, j)] + c[(j, i)]));
-    c.self_adjoint_eigenvalues(Side::Lower).unwrap()
-}
-
 #[test]
 fn lanczos_equals_a_dense_solve_on_a_small_tube() {
     let mesh = tube(&TubeSpec {

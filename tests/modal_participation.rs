@@ -2,8 +2,9 @@
 //! the participation code: the body's mass ρV (free-free: the rigid modes carry all of it),
 //! and a dense generalised eigen solve whose complete mode set must sum to the moving mass.
 
-use faer::sparse::SparseColMat;
-use faer::{Mat, Side};
+mod modal_common;
+
+use modal_common::dense_modes;
 use modalflex::fe::element::mesh_volume;
 use modalflex::fe::{DofMap, Material, assemble};
 use modalflex::mesh::generate::{TubeSpec, tube};
@@ -24,25 +25,6 @@ fn small_tube() -> TetMesh {
 
 fn tissue() -> Material {
     Material::new(1e6, 0.45, 1050.0).unwrap()
-}
-
-/// All eigenpairs of K φ = λ M φ, M-orthonormal, by Cholesky reduction and faer's dense EVD.
-fn dense_modes(k: &SparseColMat<usize, f64>, m: &SparseColMat<usize, f64>) -> (Vec<f64>, Mat<f64>) {
-    let kd: Mat<f64> = k.as_ref().to_dense();
-    let md: Mat<f64> = m.as_ref().to_dense();
-    let llt = md.llt(Side::Lower).unwrap();
-    let l = llt.L();
-    let mut c = kd.clone();
-    l.solve_lower_triangular_in_place(c.as_mut());
-    let mut c = c.transpose().to_owned();
-    l.solve_lower_triangular_in_place(c.as_mut());
-    let c = Mat::<f64>::from_fn(c.nrows(), c.ncols(), |i, j| 0.5 * (c[(i, j)] + c[(j, i)]));
-    let evd = c.self_adjoint_eigen(Side::Lower).unwrap();
-    let lambda: Vec<f64> = (0..c.nrows()).map(|i| evd.S()[i]).collect();
-    // C = L⁻¹ K L⁻ᵀ = Q Λ Qᵀ, so Φ = L⁻ᵀ Q is M-orthonormal.
-    let mut phi = evd.U().to_owned();
-    l.transpose().solve_upper_triangular_in_place(phi.as_mut());
-    (lambda, phi)
 }
 
 #[test]
