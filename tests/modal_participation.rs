@@ -28,7 +28,7 @@ fn tissue() -> Material {
 }
 
 #[test]
-fn free_free_rigid_modes_carry_the_whole_mass() {
+fn free_free_rigid_modes_carry_the_whole_mass_and_inertia() {
     let mesh = small_tube();
     let mat = tissue();
     let dm = DofMap::all_free(mesh.n_nodes());
@@ -41,13 +41,39 @@ fn free_free_rigid_modes_carry_the_whole_mass() {
         &EigenOptions::default(),
     )
     .unwrap();
+    // Rotations about the tube's centre: the closed-form inertia of a hollow cylinder.
+    let (ro, ri, len) = (0.009, 0.004, 0.025);
+    let r = dm
+        .rigid_influence(&mesh.nodes, [0.0, 0.0, 0.5 * len])
+        .unwrap();
     let p = participation(
         m.as_ref(),
         modes.shapes.as_ref(),
-        dm.translation_influence().as_ref(),
+        r.as_ref(),
         faer::Par::Seq,
     )
     .unwrap();
+    let mass = mat.density * std::f64::consts::PI * (ro * ro - ri * ri) * len;
+    let i_axis = 0.5 * mass * (ro * ro + ri * ri);
+    let i_transverse = mass * (3.0 * (ro * ro + ri * ri) + len * len) / 12.0;
+    for (c, want) in [(3, i_transverse), (4, i_transverse), (5, i_axis)] {
+        // Consistent mass integrates ρ|e × (x − p)|² over the curved Tet10 mesh: the cylinder
+        // is approximated by its mesh (2e-4 off here; the same holds for the volume).
+        let got = p.moving_mass[c];
+        assert!(
+            (got - want).abs() < 1e-3 * want,
+            "rotation {c}: rᵀMr = {got:e} kg m², closed form {want:e}"
+        );
+        let rigid: f64 = (0..6).map(|i| p.effective_mass[(i, c)]).sum();
+        assert!(
+            (rigid - got).abs() < 1e-8 * got,
+            "rotation {c}: rigid modes carry {rigid:e} of {got:e} kg m²"
+        );
+        for i in 6..14 {
+            assert!(p.effective_mass[(i, c)] < 1e-10 * got);
+        }
+    }
+    assert!((total - mass).abs() < 1e-3 * mass, "ρV {total} vs {mass}");
     for c in 0..3 {
         assert!(
             (p.moving_mass[c] - total).abs() < 1e-12 * total,

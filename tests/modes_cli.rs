@@ -133,6 +133,31 @@ fn modes_writes_the_json_contract_matrices_and_mode_shapes() {
         );
     }
     assert!(stdout.contains("effective mass of these modes"), "{stdout}");
+    // Rotations about the mean of the bore nodes: on the tube's axis, at mid-length.
+    let about: Vec<f64> = doc["rotation_point_m"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert!(
+        about[0].abs() < 1e-12 && about[1].abs() < 1e-12,
+        "{about:?}"
+    );
+    for c in ["x", "y", "z"] {
+        let n = doc["effective_inertia_kg_m2"][c].as_array().unwrap().len();
+        assert_eq!(n, f.len());
+        let captured = doc["effective_inertia_captured_kg_m2"][c].as_f64().unwrap();
+        let moving = doc["moving_inertia_kg_m2"][c].as_f64().unwrap();
+        assert!(
+            captured > 0.0 && captured < moving,
+            "{c}: {captured} {moving}"
+        );
+    }
+    assert!(
+        stdout.contains("effective inertia (base rotation about"),
+        "{stdout}"
+    );
     // The exported matrices are the free-DOF pencil, with the size the JSON reports.
     let dofs = doc["dofs"].as_u64().unwrap() as usize;
     for name in ["K.mtx", "M.mtx"] {
@@ -219,6 +244,8 @@ fn bad_material_and_options_are_named() {
     assert_fails(dir.path(), &mesh, &["--poisson", "0.7"], &["poisson"]);
     assert_fails(dir.path(), &mesh, &["--max-freq", "-5"], &["--max-freq"]);
     assert_fails(dir.path(), &mesh, &["--count", "0"], &["--count"]);
+    assert_fails(dir.path(), &mesh, &["--about", "0,0"], &["--about"]);
+    assert_fails(dir.path(), &mesh, &["--about", "0,NaN,0"], &["--about"]);
     assert_fails(
         dir.path(),
         &mesh,

@@ -146,6 +146,40 @@ impl DofMap {
         })
     }
 
+    /// Influence vectors of the six rigid base motions: an n_free × 6 matrix whose columns
+    /// 0–2 are the unit translations x, y, z (m/m) and columns 3–5 the unit rotations about
+    /// the x, y, z axes through `about` (m/rad: u = e_c × (x − about)). `nodes` are the mesh's
+    /// node coordinates (m), one per node of this map.
+    pub fn rigid_influence(
+        &self,
+        nodes: &[[f64; 3]],
+        about: [f64; 3],
+    ) -> Result<faer::Mat<f64>, FeError> {
+        if nodes.len() != self.n_nodes() {
+            return Err(FeError::DofMapMismatch {
+                dofmap_nodes: self.n_nodes(),
+                mesh_nodes: nodes.len(),
+            });
+        }
+        Ok(faer::Mat::from_fn(self.n_free(), 6, |d, col| {
+            let (node, comp) = (self.global_of[d] / 3, self.global_of[d] % 3);
+            if col < 3 {
+                return if comp == col { 1.0 } else { 0.0 };
+            }
+            let r = [0, 1, 2].map(|i| nodes[node][i] - about[i]);
+            // Component `comp` of e_axis × r.
+            match (col - 3, comp) {
+                (0, 1) => -r[2],
+                (0, 2) => r[1],
+                (1, 0) => r[2],
+                (1, 2) => -r[0],
+                (2, 0) => -r[1],
+                (2, 1) => r[0],
+                _ => 0.0,
+            }
+        }))
+    }
+
     /// True if every component of `node` is fixed.
     pub fn is_node_fixed(&self, node: usize) -> bool {
         (0..3).all(|c| self.free_dof(node, c).is_none())

@@ -52,6 +52,10 @@ pub struct ModesArgs {
     /// Number of lowest modes written to --vtu (all when larger than the number found).
     #[arg(long, default_value_t = 30)]
     pub vtu_modes: usize,
+    /// Point (m) the base rotations of the effective-inertia report turn about, as X,Y,Z.
+    /// Default: the mean of the fixed nodes' coordinates (of all nodes without --fix).
+    #[arg(long, value_name = "X,Y,Z", allow_hyphen_values = true)]
+    pub about: Option<String>,
     /// Lanczos block size.
     #[arg(long, default_value_t = EigenOptions::default().block_size)]
     pub block_size: usize,
@@ -87,6 +91,7 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
     if a.slice_modes < 2 {
         bail!("--slice-modes must be at least 2");
     }
+    let about = a.about.as_deref().map(parse_point).transpose()?;
     for out in [&a.json, &a.vtu].into_iter().flatten() {
         check_parent(out)?;
     }
@@ -157,12 +162,16 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
         .with_context(|| format!("modal analysis of {}", a.mesh.display()))?;
     let t_eigen = t2.elapsed().as_secs_f64();
     let freqs = modes.frequencies_hz();
-    // Effective masses for base translations: how much of the mass moving with the clamped
-    // sets these modes carry (the measure of what the truncation keeps).
+    // Effective masses and inertias for rigid base motions: how much of what moves with the
+    // clamped sets these modes carry (the measure of what the truncation keeps).
+    let about = about.unwrap_or_else(|| mean_position(&mesh, &dofmap));
+    let influence = dofmap
+        .rigid_influence(&mesh.nodes, about)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let part = participation(
         m.as_ref(),
         modes.shapes.as_ref(),
-        dofmap.translation_influence().as_ref(),
+        influence.as_ref(),
         opts.par,
     )?;
     let captured = part.captured_mass();
@@ -195,18 +204,31 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
         )?,
     }
     let share = |c: usize| 100.0 * captured[c] / part.moving_mass[c].max(f64::MIN_POSITIVE);
+    let base = if a.fix.is_empty() {
+        "a rigid motion (free body: the rigid modes carry it all)"
+    } else {
+        "the fixed sets"
+    };
     writeln!(
         out,
-        "effective mass of these modes (base translation): x {:.2} %, y {:.2} %, z {:.2} % of the {:.4e} kg that moves with {}",
+        "effective mass of these modes (base translation): x {:.2} %, y {:.2} %, z {:.2} % of the {:.4e} kg that moves with {base}",
         share(0),
         share(1),
         share(2),
         part.moving_mass[0],
-        if a.fix.is_empty() {
-            "a rigid translation (free body: the rigid modes carry it all)"
-        } else {
-            "the fixed sets"
-        }
+    )?;
+    writeln!(
+        out,
+        "effective inertia (base rotation about ({:.4e}, {:.4e}, {:.4e}) m): x {:.2} %, y {:.2} %, z {:.2} % of {:.4e}, {:.4e}, {:.4e} kg m^2",
+        about[0],
+        about[1],
+        about[2],
+        share(3),
+        share(4),
+        share(5),
+        part.moving_mass[3],
+        part.moving_mass[4],
+        part.moving_mass[5],
     )?;
     drop(out);
 
@@ -247,10 +269,15 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
             "verified_below_hz": modes.verified_below_hz,
             "timing_s": { "read": t_read, "assemble": t_assemble, "eigen": t_eigen },
             "eigen": modes.stats,
-            "participation_factors": per_direction(&part.factors),
-            "effective_mass_kg": per_direction(&part.effective_mass),
-            "effective_mass_captured_kg": { "x": captured[0], "y": captured[1], "z": captured[2] },
-            "moving_mass_kg": { "x": part.moving_mass[0], "y": part.moving_mass[1], "z": part.moving_mass[2] },
+            "participation_factors": per_direction(&part.factors, 0),
+            "effective_mass_kg": per_direction(&part.effective_mass, 0),
+            "effective_mass_captured_kg": xyz(&captured[..3]),
+            "moving_mass_kg": xyz(&part.moving_mass[..3]),
+            "rotation_point_m": about,
+            "rotation_participation_factors": per_direction(&part.factors, 3),
+            "effective_inertia_kg_m2": per_direction(&part.effective_mass, 3),
+            "effective_inertia_captured_kg_m2": xyz(&captured[3..]),
+            "moving_inertia_kg_m2": xyz(&part.moving_mass[3..]),
         });
         let text = serde_json::to_string_pretty(&doc)? + "\n";
         modalflex::io::write_string_atomic(path, &text).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -259,10 +286,52 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A modes × 3 matrix as a JSON object of three per-mode arrays `x`, `y`, `z`.
-fn per_direction(a: &faer::Mat<f64>) -> serde_json::Value {
-    let col = |c: usize| (0..a.nrows()).map(|i| a[(i, c)]).collect::<Vec<f64>>();
+/// Columns first..first+3 of a modes × 6 matrix as a JSON object of per-mode arrays `x`, `y`,
+/// `z`.
+fn per_direction(a: &faer::Mat<f64>, first: usize) -> serde_json::Value {
+    let col = |c: usize| {
+        (0..a.nrows())
+            .map(|i| a[(i, first + c)])
+            .collect::<Vec<f64>>()
+    };
     json!({ "x": col(0), "y": col(1), "z": col(2) })
+}
+
+/// Three values as a JSON object `{x, y, z}`.
+fn xyz(v: &[f64]) -> serde_json::Value {
+    json!({ "x": v[0], "y": v[1], "z": v[2] })
+}
+
+/// Parses `--about X,Y,Z` (m): exactly three finite numbers.
+fn parse_point(text: &str) -> anyhow::Result<[f64; 3]> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| anyhow::anyhow!("--about {text}: {e}; expected X,Y,Z in m"))?;
+    match v[..] {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([x, y, z]),
+        _ => bail!("--about {text}: expected three finite coordinates X,Y,Z in m"),
+    }
+}
+
+/// Mean coordinates (m) of the fixed nodes, or of all nodes when none is fixed.
+fn mean_position(mesh: &TetMesh, dofmap: &DofMap) -> [f64; 3] {
+    let fixed: Vec<usize> = (0..mesh.n_nodes())
+        .filter(|&n| dofmap.is_node_fixed(n))
+        .collect();
+    let nodes: Vec<usize> = if fixed.is_empty() {
+        (0..mesh.n_nodes()).collect()
+    } else {
+        fixed
+    };
+    let mut c = [0.0; 3];
+    for &n in &nodes {
+        for (ci, x) in c.iter_mut().zip(mesh.nodes[n]) {
+            *ci += x / nodes.len() as f64;
+        }
+    }
+    c
 }
 
 /// The directory an output goes to must exist (checked before any work is done).
