@@ -102,11 +102,12 @@ fn clamped_effective_masses_sum_to_the_moving_mass_and_match_a_dense_solve() {
     let mesh = small_tube();
     let dm = DofMap::fixing_sets(&mesh, &["bore"]).unwrap();
     let (k, m) = assemble(&mesh, &tissue(), &dm).unwrap();
-    let r = dm.translation_influence();
+    // Translations and rotations about the bore's centre (on the axis, at mid-length).
+    let r = dm.rigid_influence(&mesh.nodes, [0.0, 0.0, 0.0125]).unwrap();
     let (lambda, phi) = dense_modes(&k, &m);
     let all = participation(m.as_ref(), phi.as_ref(), r.as_ref(), faer::Par::Seq).unwrap();
     // rᵀMr by a direct walk over the stored entries of M.
-    let mut moving = [0.0; 3];
+    let mut moving = [0.0; 6];
     for (j, col) in (0..m.ncols()).map(|j| (j, m.as_ref().col_range(j))) {
         for idx in col {
             let i = m.as_ref().row_idx()[idx];
@@ -116,7 +117,7 @@ fn clamped_effective_masses_sum_to_the_moving_mass_and_match_a_dense_solve() {
         }
     }
     let captured_all = all.captured_mass();
-    for c in 0..3 {
+    for c in 0..6 {
         assert!((all.moving_mass[c] - moving[c]).abs() < 1e-13 * moving[c]);
         assert!(
             (captured_all[c] - moving[c]).abs() < 1e-9 * moving[c],
@@ -126,8 +127,9 @@ fn clamped_effective_masses_sum_to_the_moving_mass_and_match_a_dense_solve() {
             moving[c]
         );
     }
-    // The body is C_n-symmetric about z: x and y see the same mass and the same sums.
+    // The body is C_n-symmetric about z: x and y see the same mass and inertia.
     assert!((moving[0] - moving[1]).abs() < 1e-12 * moving[0]);
+    assert!((moving[3] - moving[4]).abs() < 1e-12 * moving[3]);
 
     // Lanczos modes below a cutoff: per mode the same effective masses as the dense modes,
     // summed over each group of equal eigenvalues (a pair's basis is arbitrary, its sum not).
@@ -171,7 +173,7 @@ fn clamped_effective_masses_sum_to_the_moving_mass_and_match_a_dense_solve() {
     }
     assert!(groups < n, "the tube has paired modes; none grouped");
     let captured = p.captured_mass();
-    for c in 0..3 {
+    for c in 0..6 {
         assert!(captured[c] > 0.1 * moving[c] && captured[c] < moving[c]);
     }
 }

@@ -137,19 +137,11 @@ impl DofMap {
         self.global_of.get(dof).map(|&g| (g / 3, g % 3))
     }
 
-    /// Influence vectors of rigid base translations: an n_free × 3 matrix whose column c is 1
-    /// on the free DOFs of component c (x, y, z) and 0 elsewhere — how the free DOFs follow a
-    /// unit translation of the fixed ones (see [`crate::modal::participation`](mod@crate::modal::participation)).
-    pub fn translation_influence(&self) -> faer::Mat<f64> {
-        faer::Mat::from_fn(self.n_free(), 3, |d, c| {
-            if self.global_of[d] % 3 == c { 1.0 } else { 0.0 }
-        })
-    }
-
     /// Influence vectors of the six rigid base motions: an n_free × 6 matrix whose columns
     /// 0–2 are the unit translations x, y, z (m/m) and columns 3–5 the unit rotations about
     /// the x, y, z axes through `about` (m/rad: u = e_c × (x − about)). `nodes` are the mesh's
-    /// node coordinates (m), one per node of this map.
+    /// node coordinates (m), one per node of this map. Used for effective masses and inertias
+    /// (see [`crate::modal::participation`](mod@crate::modal::participation)).
     pub fn rigid_influence(
         &self,
         nodes: &[[f64; 3]],
