@@ -203,6 +203,37 @@ impl TetMesh {
         })
     }
 
+    /// Node coordinates in metres (use this accessor, not the field: the fields will become
+    /// private so that `TetMesh::new`'s checks cannot be bypassed).
+    pub fn nodes(&self) -> &[[f64; 3]] {
+        &self.nodes
+    }
+
+    /// Element order (Tet4 or Tet10).
+    pub fn order(&self) -> ElementOrder {
+        self.order
+    }
+
+    /// Flat connectivity, [`Self::nodes_per_element`] zero-based node indices per element.
+    pub fn elements(&self) -> &[usize] {
+        &self.elements
+    }
+
+    /// All named node sets (sorted, unique zero-based node indices).
+    pub fn node_sets(&self) -> &BTreeMap<String, Vec<usize>> {
+        &self.node_sets
+    }
+
+    /// All named boundary face sets (flat Tri3/Tri6 connectivity).
+    pub fn face_sets(&self) -> &BTreeMap<String, Vec<usize>> {
+        &self.face_sets
+    }
+
+    /// All named element sets (sorted, unique element indices).
+    pub fn element_sets(&self) -> &BTreeMap<String, Vec<usize>> {
+        &self.element_sets
+    }
+
     /// Number of nodes.
     pub fn n_nodes(&self) -> usize {
         self.nodes.len()
