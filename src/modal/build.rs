@@ -1,0 +1,317 @@
+//! Building bodies: from a mesh in memory (the hand builder meshes from parameters), from a
+//! serde [`ReductionSpec`] a model file can embed, and through a provenance-keyed `.mfb`
+//! cache.
+//!
+//! ```no_run
+//! use modalflex::fe::Material;
+//! use modalflex::mesh::{ElementOrder, generate::{TubeSpec, tube}};
+//! use modalflex::modal::build::{ReduceOptions, reduce_mesh};
+//! use modalflex::modal::interface::InterfaceSpec;
+//!
+//! let mesh = tube(&TubeSpec { outer_diameter: 0.018, inner_diameter: 0.008, length: 0.025,
+//!                             size: 0.003, order: ElementOrder::Tet10 })?;
+//! let body = reduce_mesh(
+//!     &mesh,
+//!     &Material::new(1e6, 0.45, 1050.0)?,
+//!     &[("dummy".into(), "sector:-36.87,36.87,0.0095,0.0155".into())],
+//!     &[InterfaceSpec::parse("bone=bore:rigid")?, InterfaceSpec::parse("dummy=dummy:rigid")?],
+//!     &ReduceOptions::default(),
+//! )?;
+//! println!("{} modes below 1500 Hz, mass {:.4} kg", body.n_modes(), body.mass_kg());
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use super::craig_bampton::{self, CbError, CbOptions};
+use super::damping::Damping;
+use super::eigen::EigenOptions;
+use super::interface::{self, InterfaceError, InterfaceInfo, InterfaceSpec, SetSource};
+use super::reduced::{BodyError, BodyMesh, BodyParts, Provenance, ReducedBody};
+use crate::fe::{AssemblyPlan, DofMap, FeError, Material};
+use crate::mesh::{MeshError, TetMesh};
+
+/// Errors of building a body.
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    /// Interface or selector definition.
+    #[error(transparent)]
+    Interface(#[from] InterfaceError),
+    /// The reduction.
+    #[error(transparent)]
+    Cb(#[from] CbError),
+    /// Body-level step.
+    #[error(transparent)]
+    Body(#[from] BodyError),
+    /// Assembly.
+    #[error(transparent)]
+    Fe(#[from] FeError),
+    /// Mesh reading.
+    #[error(transparent)]
+    Mesh(#[from] MeshError),
+    /// The spec is invalid.
+    #[error("reduction spec: {0}")]
+    Spec(String),
+    /// Reading or writing the cache.
+    #[error(transparent)]
+    File(#[from] super::mfb::MfbError),
+}
+
+/// Options of [`reduce_mesh`] besides the material and interfaces.
+#[derive(Clone)]
+pub struct ReduceOptions {
+    /// Cutoff of the fixed-interface modes (Hz), default 1500 (the hand paper's value).
+    pub max_freq_hz: f64,
+    /// Damping model (default: [`Damping::default`], a stated constant ratio).
+    pub damping: Damping,
+    /// Eigen solver options (progress lines go to its `progress`).
+    pub eigen: EigenOptions,
+    /// Keep the displacement fields at every node (default true).
+    pub keep_shapes: bool,
+    /// Provenance to record; default: the SHA-256 of the nodes and elements.
+    pub provenance: Option<Provenance>,
+}
+
+impl Default for ReduceOptions {
+    fn default() -> Self {
+        ReduceOptions {
+            max_freq_hz: 1500.0,
+            damping: Damping::default(),
+            eigen: EigenOptions::default(),
+            keep_shapes: true,
+            provenance: None,
+        }
+    }
+}
+
+/// SHA-256 (hex) of bytes.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    hex(&Sha256::digest(bytes))
+}
+
+fn hex(d: &[u8]) -> String {
+    d.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// SHA-256 (hex) of a mesh's geometry and connectivity: element degree, node count, every
+/// coordinate (f64 LE), element count and every node index (u64 LE).
+pub fn mesh_sha256(mesh: &TetMesh) -> String {
+    let mut h = Sha256::new();
+    h.update((mesh.order().degree() as u64).to_le_bytes());
+    h.update((mesh.n_nodes() as u64).to_le_bytes());
+    for p in mesh.nodes() {
+        for c in p {
+            h.update(c.to_le_bytes());
+        }
+    }
+    h.update((mesh.n_elements() as u64).to_le_bytes());
+    for &n in mesh.elements() {
+        h.update((n as u64).to_le_bytes());
+    }
+    hex(&h.finalize())
+}
+
+/// The reduction key: SHA-256 (hex) of the canonical JSON of mesh hash, material, resolved
+/// interfaces (name, spider, position, slave nodes, weights), cutoff and the keep-shapes flag.
+/// Two bodies with equal keys are the same reduction (damping is not part of it: it is
+/// applied after the reduction and may differ).
+pub fn reduction_key(
+    mesh_hash: &str,
+    material: Option<&Material>,
+    interfaces: &[InterfaceInfo],
+    max_freq_hz: f64,
+    keep_shapes: bool,
+) -> String {
+    let doc = serde_json::json!({
+        "mesh_sha256": mesh_hash,
+        "material": material,
+        "interfaces": interfaces,
+        "max_freq_hz": max_freq_hz,
+        "keep_shapes": keep_shapes,
+        "format": super::mfb::FORMAT_VERSION,
+    });
+    sha256_hex(doc.to_string().as_bytes())
+}
+
+/// Reduces a mesh in memory: free-free assembly of K and M, interfaces from the mesh's sets
+/// and `patches` (name → `box:`/`sector:` selector), Craig–Bampton at `opts.max_freq_hz`.
+pub fn reduce_mesh(
+    mesh: &TetMesh,
+    material: &Material,
+    patches: &[(String, String)],
+    interfaces: &[InterfaceSpec],
+    opts: &ReduceOptions,
+) -> Result<ReducedBody, BuildError> {
+    material.validate()?;
+    opts.damping
+        .validate()
+        .map_err(|e| BuildError::Spec(e.to_string()))?;
+    let source = SetSource::from_mesh(mesh);
+    let itfs = interface::resolve(&source, patches, interfaces)?;
+    let dofmap = DofMap::all_free(mesh.n_nodes());
+    let plan = AssemblyPlan::new(mesh, &dofmap)?;
+    let (k, m) = plan.assemble(material)?;
+    let mut prov = opts.provenance.clone().unwrap_or_else(|| Provenance {
+        mesh_sha256: mesh_sha256(mesh),
+        hash_of: "nodes_elements".into(),
+        source: "in-memory mesh".into(),
+        ..Default::default()
+    });
+    prov.key_sha256 = reduction_key(&prov.mesh_sha256, Some(material), &itfs, opts.max_freq_hz, opts.keep_shapes);
+    prov.created_by = format!("modalflex {}", env!("CARGO_PKG_VERSION"));
+    let body_mesh = BodyMesh {
+        order: mesh.order(),
+        elements: mesh.elements().to_vec(),
+    };
+    reduce_matrices(
+        k.as_ref(),
+        m.as_ref(),
+        mesh.nodes().to_vec(),
+        itfs,
+        Some(body_mesh),
+        Some(*material),
+        prov,
+        opts,
+    )
+}
+
+/// Reduces assembled free-free matrices (all 3·n DOFs, node-major) with resolved interfaces.
+#[allow(clippy::too_many_arguments)]
+pub fn reduce_matrices(
+    k: faer::sparse::SparseColMatRef<'_, usize, f64>,
+    m: faer::sparse::SparseColMatRef<'_, usize, f64>,
+    nodes: Vec<[f64; 3]>,
+    interfaces: Vec<InterfaceInfo>,
+    mesh: Option<BodyMesh>,
+    material: Option<Material>,
+    provenance: Provenance,
+    opts: &ReduceOptions,
+) -> Result<ReducedBody, BuildError> {
+    let cb_opts = CbOptions {
+        max_freq_hz: opts.max_freq_hz,
+        eigen: opts.eigen.clone(),
+        keep_shapes: true, // the invariant moments need them; dropped below if not kept
+        refine: true,
+    };
+    let parts = craig_bampton::reduce(k, m, &nodes, &interfaces, &cb_opts)?;
+    let body = ReducedBody::from_parts(
+        parts,
+        m,
+        BodyParts {
+            interfaces,
+            nodes,
+            mesh,
+            material,
+            max_freq_hz: opts.max_freq_hz,
+            damping: opts.damping.clone(),
+            provenance,
+        },
+        opts.keep_shapes,
+        opts.eigen.par,
+    )?;
+    Ok(body)
+}
+
+/// A reduction described in a file (JSON or TOML through serde), e.g. embedded in a hand
+/// model: `mesh`, `material`, `patches`, `interfaces`, `max_freq_hz`, `damping`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReductionSpec {
+    /// Gmsh mesh file (relative paths are resolved against the spec file's folder by the
+    /// caller, see [`ReductionSpec::resolve_paths`]).
+    pub mesh: PathBuf,
+    /// Homogeneous material: `youngs_modulus` (Pa), `poisson_ratio`, `density` (kg/m³).
+    pub material: Material,
+    /// Patches: name → `box:…` or `sector:…` selector.
+    #[serde(default)]
+    pub patches: std::collections::BTreeMap<String, String>,
+    /// Interfaces.
+    pub interfaces: Vec<InterfaceSpec>,
+    /// Cutoff (Hz), default 1500.
+    #[serde(default = "default_cutoff")]
+    pub max_freq_hz: f64,
+    /// Damping model; default the stated constant ratio.
+    #[serde(default)]
+    pub damping: Damping,
+    /// Keep the mode shapes at every node (default true).
+    #[serde(default = "default_true")]
+    pub keep_shapes: bool,
+}
+
+fn default_cutoff() -> f64 {
+    1500.0
+}
+
+fn default_true() -> bool {
+    true
+}
+
+impl ReductionSpec {
+    /// Makes a relative `mesh` path relative to `base` (the folder of the file the spec was
+    /// read from).
+    pub fn resolve_paths(&mut self, base: &Path) {
+        if self.mesh.is_relative() {
+            self.mesh = base.join(&self.mesh);
+        }
+    }
+
+    fn patches_vec(&self) -> Vec<(String, String)> {
+        self.patches.iter().map(|(k, v)| (k.clone(), v.clone())).collect()
+    }
+
+    /// Reads the mesh and reduces (no cache).
+    pub fn reduce(&self, eigen: &EigenOptions) -> Result<ReducedBody, BuildError> {
+        let bytes = std::fs::read(&self.mesh).map_err(|e| {
+            BuildError::Mesh(MeshError::Io {
+                file: self.mesh.display().to_string(),
+                source: e,
+            })
+        })?;
+        let (mesh, _) = crate::mesh::gmsh::parse_msh(&String::from_utf8_lossy(&bytes), &self.mesh.display().to_string())?;
+        let opts = ReduceOptions {
+            max_freq_hz: self.max_freq_hz,
+            damping: self.damping.clone(),
+            eigen: eigen.clone(),
+            keep_shapes: self.keep_shapes,
+            provenance: Some(Provenance {
+                mesh_sha256: sha256_hex(&bytes),
+                hash_of: "file".into(),
+                source: self.mesh.display().to_string(),
+                ..Default::default()
+            }),
+        };
+        reduce_mesh(&mesh, &self.material, &self.patches_vec(), &self.interfaces, &opts)
+    }
+
+    /// The reduction key this spec gives (reads the mesh file to hash it and resolve the
+    /// interfaces; no assembly).
+    pub fn key(&self) -> Result<String, BuildError> {
+        let bytes = std::fs::read(&self.mesh).map_err(|e| {
+            BuildError::Mesh(MeshError::Io {
+                file: self.mesh.display().to_string(),
+                source: e,
+            })
+        })?;
+        let (mesh, _) = crate::mesh::gmsh::parse_msh(&String::from_utf8_lossy(&bytes), &self.mesh.display().to_string())?;
+        let itfs = interface::resolve(&SetSource::from_mesh(&mesh), &self.patches_vec(), &self.interfaces)?;
+        Ok(reduction_key(&sha256_hex(&bytes), Some(&self.material), &itfs, self.max_freq_hz, self.keep_shapes))
+    }
+
+    /// The body of this spec from `cache` (a `.mfb` path) when its provenance key matches,
+    /// else a fresh reduction written to `cache` (atomically). Returns the body and whether
+    /// it came from the cache. The damping of the spec is applied either way.
+    pub fn reduce_cached(&self, cache: &Path, eigen: &EigenOptions) -> Result<(ReducedBody, bool), BuildError> {
+        let key = self.key()?;
+        if cache.exists()
+            && let Ok(body) = super::mfb::read(cache, &super::mfb::ReadOptions::default())
+            && body.provenance().key_sha256 == key
+        {
+            return Ok((body.with_damping(self.damping.clone())?, true));
+        }
+        let body = self.reduce(eigen)?;
+        super::mfb::write(&body, cache)?;
+        Ok((body, false))
+    }
+}
