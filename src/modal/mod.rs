@@ -8,6 +8,7 @@ pub mod build;
 pub mod craig_bampton;
 pub mod damping;
 pub mod eigen;
+pub mod frf;
 pub mod interface;
 pub(crate) mod lanczos;
 pub mod mfb;
