@@ -315,3 +315,33 @@ impl ReductionSpec {
         Ok((body, false))
     }
 }
+
+/// Reduces a matrix bundle directory ([`super::bundle`]): K, M, nodes and sets from the
+/// files, interfaces from the sets and `patches`. A bundle has no faces, so distributing
+/// spiders use equal weights; and no material (the body cannot be rescaled).
+pub fn reduce_bundle(
+    dir: &Path,
+    patches: &[(String, String)],
+    interfaces: &[InterfaceSpec],
+    opts: &ReduceOptions,
+) -> Result<ReducedBody, BuildError> {
+    opts.damping
+        .validate()
+        .map_err(|e| BuildError::Spec(e.to_string()))?;
+    let b = super::bundle::read_bundle(dir).map_err(|e| BuildError::Spec(e.to_string()))?;
+    let source = SetSource {
+        nodes: &b.nodes,
+        sets: &b.sets,
+        faces: Vec::new(),
+    };
+    let itfs = interface::resolve(&source, patches, interfaces)?;
+    let mut prov = Provenance {
+        mesh_sha256: b.sha256.clone(),
+        hash_of: "matrices".into(),
+        source: dir.display().to_string(),
+        ..Default::default()
+    };
+    prov.key_sha256 = reduction_key(&prov.mesh_sha256, None, &itfs, opts.max_freq_hz, opts.keep_shapes);
+    prov.created_by = format!("modalflex {}", env!("CARGO_PKG_VERSION"));
+    reduce_matrices(b.k.as_ref(), b.m.as_ref(), b.nodes.clone(), itfs, None, None, prov, opts)
+}

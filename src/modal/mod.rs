@@ -5,6 +5,7 @@
 //! ([`reduced`], [`damping`]).
 
 pub mod build;
+pub mod bundle;
 pub mod craig_bampton;
 pub mod damping;
 pub mod eigen;
@@ -15,6 +16,7 @@ pub mod mfb;
 pub mod participation;
 pub mod reduced;
 pub mod shift;
+pub mod truncation;
 
 pub use craig_bampton::{CbError, CbOptions};
 pub use damping::Damping;

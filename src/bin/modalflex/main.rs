@@ -1,8 +1,11 @@
 //! The `modalflex` command line: a thin layer over the library (see `modalflex --help`).
 
 mod biodyn_cmd;
+mod frf_cmd;
 mod mesh_cmd;
 mod modes_cmd;
+mod reduce_cmd;
+mod truncation_cmd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -29,6 +32,17 @@ enum Command {
     Fit(biodyn_cmd::FitArgs),
     /// H1 estimate of the apparent mass from force and acceleration time signals.
     H1(biodyn_cmd::H1Args),
+    /// Craig–Bampton reduction of a mesh (or a matrix bundle) with interface nodes: writes a
+    /// reduced flexible body (.mfb).
+    Reduce(reduce_cmd::ReduceArgs),
+    /// Print a reduced body (.mfb): interfaces, modes, mass properties, damping.
+    Inspect(reduce_cmd::InspectArgs),
+    /// Write the constraint, fixed-interface and orthonormal modes of a body as VTU.
+    Vtu(reduce_cmd::VtuArgs),
+    /// Interface receptances of a body, or of its unreduced FE model (--full).
+    Frf(frf_cmd::FrfArgs),
+    /// Modal-truncation study: reductions at several cutoffs against the full model.
+    Truncation(truncation_cmd::TruncationArgs),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +53,11 @@ fn main() -> ExitCode {
         Command::Phalanx(a) => biodyn_cmd::run_phalanx(a),
         Command::Fit(a) => biodyn_cmd::run_fit(a),
         Command::H1(a) => biodyn_cmd::run_h1(a),
+        Command::Reduce(a) => reduce_cmd::run_reduce(a),
+        Command::Inspect(a) => reduce_cmd::run_inspect(a),
+        Command::Vtu(a) => reduce_cmd::run_vtu(a),
+        Command::Frf(a) => frf_cmd::run(a),
+        Command::Truncation(a) => truncation_cmd::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

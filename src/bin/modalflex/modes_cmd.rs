@@ -43,7 +43,8 @@ pub struct ModesArgs {
     /// Write a JSON summary (frequencies, inertia count, timings) to this file.
     #[arg(long, value_name = "OUT.json")]
     pub json: Option<PathBuf>,
-    /// Write K.mtx and M.mtx (Matrix Market, free DOFs) and dofs.csv into this directory.
+    /// Write K.mtx and M.mtx (Matrix Market, free DOFs) and dofs.csv into this directory;
+    /// without --fix also nodes.csv and sets/ (a bundle for `reduce --matrices`).
     #[arg(long, value_name = "DIR")]
     pub export_matrices: Option<PathBuf>,
     /// Write the mesh with mode shapes as point data (ParaView VTU).
@@ -241,7 +242,13 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
         dofmap
             .write_csv(&dir.join("dofs.csv"))
             .map_err(|e| anyhow::anyhow!("{e}"))?;
-        eprintln!("wrote {}/K.mtx, M.mtx, dofs.csv", dir.display());
+        if a.fix.is_empty() {
+            // Free-free: a complete matrix bundle for `reduce --matrices`.
+            modalflex::modal::bundle::write_nodes_and_sets(dir, &mesh).map_err(|e| anyhow::anyhow!("{e}"))?;
+            eprintln!("wrote {}/K.mtx, M.mtx, dofs.csv, nodes.csv, sets/", dir.display());
+        } else {
+            eprintln!("wrote {}/K.mtx, M.mtx, dofs.csv", dir.display());
+        }
     }
     if let Some(path) = &a.vtu {
         write_mode_shapes(&mesh, &dofmap, &modes, a.vtu_modes, path)?;
