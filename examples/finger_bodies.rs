@@ -3,7 +3,7 @@
 //! **Build and run**
 //! ```sh
 //! cargo run --release --example finger_bodies                 # writes target/finger_bodies/*.mfb
-//! cargo run --release --example finger_bodies -- --youngs 1e5 --size 0.0015 --out DIR
+//! cargo run --release --example finger_bodies -- --youngs 2e5 --size 0.002 --out DIR
 //! ```
 //!
 //! **What it computes.** The proximal, middle and distal wobbling masses of a middle finger
@@ -62,9 +62,24 @@ pub struct Segment {
 pub fn middle_finger() -> [Segment; 3] {
     let breadth = 0.0224; // Hsiao et al. 2015, middle digit, men
     [
-        Segment { name: "proximal", length: 0.04463, outer_diameter: breadth, bore_diameter: 0.009 },
-        Segment { name: "middle", length: 0.02633, outer_diameter: 0.9 * breadth, bore_diameter: 0.008 },
-        Segment { name: "distal", length: 0.01740 + 0.00395, outer_diameter: 0.8 * breadth, bore_diameter: 0.006 },
+        Segment {
+            name: "proximal",
+            length: 0.04463,
+            outer_diameter: breadth,
+            bore_diameter: 0.009,
+        },
+        Segment {
+            name: "middle",
+            length: 0.02633,
+            outer_diameter: 0.9 * breadth,
+            bore_diameter: 0.008,
+        },
+        Segment {
+            name: "distal",
+            length: 0.01740 + 0.00395,
+            outer_diameter: 0.8 * breadth,
+            bore_diameter: 0.006,
+        },
     ]
 }
 
@@ -88,7 +103,7 @@ pub struct Settings {
 impl Default for Settings {
     fn default() -> Self {
         Settings {
-            size: 0.002,
+            size: 0.003,
             youngs: 1.0e5,
             poisson: 0.45,
             density: 1050.0,
@@ -146,7 +161,10 @@ pub fn build(s: &Settings) -> Result<Vec<Row>, Box<dyn std::error::Error>> {
             &mesh,
             &material,
             &[("dummy".to_string(), patch)],
-            &[InterfaceSpec::parse("bone=bore:rigid")?, InterfaceSpec::parse("dummy=dummy:rigid")?],
+            &[
+                InterfaceSpec::parse("bone=bore:rigid")?,
+                InterfaceSpec::parse("dummy=dummy:rigid")?,
+            ],
             &ReduceOptions {
                 max_freq_hz: s.max_freq_hz,
                 ..Default::default()
@@ -163,9 +181,20 @@ pub fn build(s: &Settings) -> Result<Vec<Row>, Box<dyn std::error::Error>> {
             sturm_count: body.sturm_count(),
             reduced_dofs: body.n_coordinates(),
             mass_kg: body.mass_kg(),
-            mass_closed_form_kg: s.density * std::f64::consts::PI * (ro * ro - ri * ri) * seg.length,
-            first_fixed_hz: body.fixed_interface_frequencies_hz().first().copied().unwrap_or(f64::NAN),
-            first_free_hz: body.orthonormal_frequencies_hz().get(body.n_rigid()).copied().unwrap_or(f64::NAN),
+            mass_closed_form_kg: s.density
+                * std::f64::consts::PI
+                * (ro * ro - ri * ri)
+                * seg.length,
+            first_fixed_hz: body
+                .fixed_interface_frequencies_hz()
+                .first()
+                .copied()
+                .unwrap_or(f64::NAN),
+            first_free_hz: body
+                .orthonormal_frequencies_hz()
+                .get(body.n_rigid())
+                .copied()
+                .unwrap_or(f64::NAN),
             reduce_s,
             file,
         });
@@ -203,7 +232,9 @@ pub fn table(rows: &[Row], s: &Settings) -> String {
 }
 
 fn arg(args: &[String], name: &str) -> Option<String> {
-    args.iter().position(|a| a == name).and_then(|i| args.get(i + 1).cloned())
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1).cloned())
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

@@ -25,14 +25,23 @@ fn finger_bodies_headline_numbers() {
         assert_eq!(Some(r.modes), r.sturm_count, "{}", r.segment.name);
         assert_eq!(r.reduced_dofs, 12 + r.modes);
         let e = (r.mass_kg - r.mass_closed_form_kg).abs() / r.mass_closed_form_kg;
-        assert!(e < 5e-3, "{}: mass {} vs {} kg", r.segment.name, r.mass_kg, r.mass_closed_form_kg);
+        assert!(
+            e < 5e-3,
+            "{}: mass {} vs {} kg",
+            r.segment.name,
+            r.mass_kg,
+            r.mass_closed_form_kg
+        );
         let b = mfb::read(&r.file, &ReadOptions::default()).unwrap();
         assert_eq!(b.n_modes(), r.modes);
         assert_eq!(b.mass_kg(), r.mass_kg);
         assert!(r.first_free_hz > r.first_fixed_hz * 0.3 && r.first_fixed_hz > 50.0);
     }
     // Buryanov & Kotiuk 2010 lengths: proximal > middle > distal; shorter tubes are stiffer.
-    assert!(rows[0].segment.length > rows[1].segment.length && rows[1].segment.length > rows[2].segment.length);
+    assert!(
+        rows[0].segment.length > rows[1].segment.length
+            && rows[1].segment.length > rows[2].segment.length
+    );
     assert!(rows[0].mass_kg > rows[1].mass_kg && rows[1].mass_kg > rows[2].mass_kg);
     assert!(rows[0].first_fixed_hz < rows[2].first_fixed_hz, "{table}");
 }
