@@ -270,8 +270,8 @@ impl ReductionSpec {
             .collect()
     }
 
-    /// Reads the mesh and reduces (no cache).
-    pub fn reduce(&self, eigen: &EigenOptions) -> Result<ReducedBody, BuildError> {
+    /// The mesh and the bytes of its file (for the provenance hash).
+    fn read_mesh(&self) -> Result<(TetMesh, Vec<u8>), BuildError> {
         let bytes = std::fs::read(&self.mesh).map_err(|e| {
             BuildError::Mesh(MeshError::Io {
                 file: self.mesh.display().to_string(),
@@ -282,6 +282,12 @@ impl ReductionSpec {
             &String::from_utf8_lossy(&bytes),
             &self.mesh.display().to_string(),
         )?;
+        Ok((mesh, bytes))
+    }
+
+    /// Reads the mesh and reduces (no cache).
+    pub fn reduce(&self, eigen: &EigenOptions) -> Result<ReducedBody, BuildError> {
+        let (mesh, bytes) = self.read_mesh()?;
         let opts = ReduceOptions {
             max_freq_hz: self.max_freq_hz,
             damping: self.damping.clone(),
@@ -306,16 +312,7 @@ impl ReductionSpec {
     /// The reduction key this spec gives (reads the mesh file to hash it and resolve the
     /// interfaces; no assembly).
     pub fn key(&self) -> Result<String, BuildError> {
-        let bytes = std::fs::read(&self.mesh).map_err(|e| {
-            BuildError::Mesh(MeshError::Io {
-                file: self.mesh.display().to_string(),
-                source: e,
-            })
-        })?;
-        let (mesh, _) = crate::mesh::gmsh::parse_msh(
-            &String::from_utf8_lossy(&bytes),
-            &self.mesh.display().to_string(),
-        )?;
+        let (mesh, bytes) = self.read_mesh()?;
         let itfs = interface::resolve(
             &SetSource::from_mesh(&mesh),
             &self.patches_vec(),

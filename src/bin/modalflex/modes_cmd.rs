@@ -346,7 +346,7 @@ fn mean_position(mesh: &TetMesh, dofmap: &DofMap) -> [f64; 3] {
 }
 
 /// The directory an output goes to must exist (checked before any work is done).
-fn check_parent(path: &Path) -> anyhow::Result<()> {
+pub fn check_parent(path: &Path) -> anyhow::Result<()> {
     let parent = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())

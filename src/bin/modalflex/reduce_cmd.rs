@@ -176,21 +176,7 @@ pub fn progress() -> Progress {
     }
 }
 
-/// The directory an output goes to must exist (checked before any work is done).
-pub fn check_parent(path: &Path) -> anyhow::Result<()> {
-    let parent = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    if !parent.is_dir() {
-        bail!(
-            "cannot write {}: directory {} does not exist",
-            path.display(),
-            parent.display()
-        );
-    }
-    Ok(())
-}
+pub use crate::modes_cmd::check_parent;
 
 /// Reads a Gmsh mesh and its bytes (for the provenance hash).
 pub fn read_mesh(path: &Path) -> anyhow::Result<(TetMesh, Vec<u8>)> {
