@@ -478,13 +478,42 @@ fn parse_header(file: &str, json: &[u8]) -> Result<MfbHeader, MfbError> {
     })
 }
 
-/// Reads a body. See [`ReadOptions`].
+/// Reads a body. See [`ReadOptions`]. Without shapes only the bytes before the shapes array
+/// (written last) are read, so a large soft-tissue body loads in milliseconds.
 pub fn read(path: &Path, opts: &ReadOptions) -> Result<ReducedBody, MfbError> {
+    use std::io::Read;
     let file = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| MfbError::Io {
+    let io = |source| MfbError::Io {
         file: file.clone(),
         source,
-    })?;
+    };
+    if !opts.shapes {
+        let h = read_header(path)?;
+        if let Some(shapes) = h.arrays.iter().find(|a| a.name == "shapes") {
+            let mut f = std::fs::File::open(path).map_err(io)?;
+            let mut head = [0u8; 16];
+            f.read_exact(&mut head).map_err(io)?;
+            let header_len = u64::from_le_bytes(head[8..16].try_into().unwrap_or([0; 8]));
+            let others_end = h
+                .arrays
+                .iter()
+                .filter(|a| a.name != "shapes")
+                .map(|a| {
+                    a.offset
+                        .saturating_add(8u64.saturating_mul(a.shape[0]).saturating_mul(a.shape[1]))
+                })
+                .max()
+                .unwrap_or(0);
+            if others_end <= shapes.offset {
+                let mut bytes = head.to_vec();
+                f.take(header_len.saturating_add(others_end))
+                    .read_to_end(&mut bytes)
+                    .map_err(io)?;
+                return from_bytes(&bytes, &file, opts);
+            }
+        }
+    }
+    let bytes = std::fs::read(path).map_err(io)?;
     from_bytes(&bytes, &file, opts)
 }
 
