@@ -11,5 +11,6 @@
 pub mod biodyn;
 pub mod fe;
 pub mod io;
+pub mod mbs;
 pub mod mesh;
 pub mod modal;

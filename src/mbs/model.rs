@@ -1,0 +1,5 @@
+//! Model files (TOML).
+
+/// A model file.
+#[derive(Clone, Debug)]
+pub struct ModelFile {}
