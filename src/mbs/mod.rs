@@ -39,6 +39,7 @@
 pub mod bodies;
 pub mod contact;
 pub(crate) mod dense;
+pub mod flexible;
 pub mod forces;
 pub mod frf;
 pub mod integrate;
