@@ -1,8 +1,8 @@
 //! SVG plots of frequency responses (magnitude and phase over frequency), e.g. measured data
 //! against a fitted model. Written atomically.
 
-use super::response::FrequencyResponse;
-use super::{BiodynError, Result};
+use super::response::{FrequencyResponse, phase_deg_of};
+use super::{BiodynError, Result, c64};
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -21,19 +21,60 @@ pub fn plot_responses_svg(
     Ok(())
 }
 
+/// One curve of [`plot_complex_svg`]: name, frequencies (Hz), complex values.
+pub type ComplexCurve<'a> = (&'a str, &'a [f64], &'a [c64]);
+
+/// Draws magnitude (in `unit`) and phase (degrees) of complex curves over frequency (Hz) into
+/// an SVG file at `path` — the same layout as [`plot_responses_svg`] for any quantity (e.g. a
+/// receptance or mobility of the multibody solver).
+pub fn plot_complex_svg(
+    path: &Path,
+    title: &str,
+    unit: &str,
+    curves: &[ComplexCurve<'_>],
+) -> Result<()> {
+    let svg = render(title, unit, curves).map_err(|message| BiodynError::Plot {
+        path: path.to_path_buf(),
+        message,
+    })?;
+    crate::io::write_string_atomic(path, &svg)?;
+    Ok(())
+}
+
 fn render_svg(
     title: &str,
     curves: &[(&str, &FrequencyResponse)],
 ) -> std::result::Result<String, String> {
+    let unit = curves
+        .iter()
+        .find(|c| !c.1.is_empty())
+        .ok_or("nothing to plot")?
+        .1
+        .kind()
+        .unit();
+    let c: Vec<ComplexCurve<'_>> = curves
+        .iter()
+        .map(|(n, r)| (*n, r.freqs_hz(), r.values()))
+        .collect();
+    render(title, unit, &c)
+}
+
+fn render(
+    title: &str,
+    unit: &str,
+    curves: &[ComplexCurve<'_>],
+) -> std::result::Result<String, String> {
     let e = |x: &dyn std::fmt::Display| x.to_string();
     let nonempty: Vec<_> = curves.iter().filter(|c| !c.1.is_empty()).collect();
-    let first = nonempty.first().ok_or("nothing to plot")?;
-    let unit = first.1.kind().unit();
+    if nonempty.is_empty() {
+        return Err("nothing to plot".into());
+    }
+    let mag = |v: &[c64]| v.iter().map(|x| x.norm()).collect::<Vec<f64>>();
     let (mut f0, mut f1, mut mmax) = (f64::INFINITY, f64::NEG_INFINITY, 0.0f64);
-    for (_, r) in &nonempty {
-        f0 = f0.min(r.freqs_hz()[0]);
-        f1 = f1.max(*r.freqs_hz().last().unwrap_or(&f0));
-        mmax = mmax.max(r.magnitude().iter().cloned().fold(0.0, f64::max));
+    for (_, f, v) in &nonempty {
+        f0 = f0.min(f[0]);
+        f1 = f1.max(*f.last().unwrap_or(&f0));
+        mmax = mmax.max(mag(v).iter().cloned().fold(0.0, f64::max));
     }
     if f1 <= f0 {
         f1 = f0 + 1.0;
@@ -48,13 +89,13 @@ fn render_svg(
         root.fill(&WHITE).map_err(|x| e(&x))?;
         let root = root.titled(title, ("sans-serif", 22)).map_err(|x| e(&x))?;
         let (top, bottom) = root.split_vertically(360);
-        let mut mag = ChartBuilder::on(&top)
+        let mut magc = ChartBuilder::on(&top)
             .margin(12)
             .x_label_area_size(36)
             .y_label_area_size(70)
             .build_cartesian_2d(f0..f1, 0.0..mmax * 1.05)
             .map_err(|x| e(&x))?;
-        mag.configure_mesh()
+        magc.configure_mesh()
             .x_desc("frequency [Hz]")
             .y_desc(format!("magnitude [{unit}]"))
             .draw()
@@ -70,23 +111,22 @@ fn render_svg(
             .y_desc("phase [deg]")
             .draw()
             .map_err(|x| e(&x))?;
-        for (i, (name, r)) in nonempty.iter().enumerate() {
+        for (i, (name, f, v)) in nonempty.iter().enumerate() {
             let c = colors[i % colors.len()];
-            let f = r.freqs_hz();
-            mag.draw_series(LineSeries::new(
-                f.iter().cloned().zip(r.magnitude()),
+            magc.draw_series(LineSeries::new(
+                f.iter().cloned().zip(mag(v)),
                 c.stroke_width(2),
             ))
             .map_err(|x| e(&x))?
             .label(*name)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
             ph.draw_series(LineSeries::new(
-                f.iter().cloned().zip(r.phase_deg()),
+                f.iter().cloned().zip(v.iter().map(|x| phase_deg_of(*x))),
                 c.stroke_width(2),
             ))
             .map_err(|x| e(&x))?;
         }
-        mag.configure_series_labels()
+        magc.configure_series_labels()
             .background_style(WHITE.mix(0.8))
             .border_style(BLACK)
             .draw()

@@ -3,6 +3,7 @@
 mod biodyn_cmd;
 mod mesh_cmd;
 mod modes_cmd;
+mod run_cmd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -29,6 +30,8 @@ enum Command {
     Fit(biodyn_cmd::FitArgs),
     /// H1 estimate of the apparent mass from force and acceleration time signals.
     H1(biodyn_cmd::H1Args),
+    /// Run a multibody model file: statics, modes, frequency response, transient.
+    Run(run_cmd::RunArgs),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +42,7 @@ fn main() -> ExitCode {
         Command::Phalanx(a) => biodyn_cmd::run_phalanx(a),
         Command::Fit(a) => biodyn_cmd::run_fit(a),
         Command::H1(a) => biodyn_cmd::run_h1(a),
+        Command::Run(a) => run_cmd::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
