@@ -56,21 +56,51 @@ fn rbe2_and_rbe3_match_the_dense_reference() {
     let mat = tissue();
     let (k, m) = dense_km(&mesh, &mat);
     for (label, itfs) in [
-        ("rbe2", vec![spec("a", "xmin", Spider::Rigid), spec("b", "xmax", Spider::Rigid)]),
-        ("rbe2+rbe3", vec![spec("a", "xmin", Spider::Rigid), spec("b", "xmax", Spider::Distributed)]),
+        (
+            "rbe2",
+            vec![
+                spec("a", "xmin", Spider::Rigid),
+                spec("b", "xmax", Spider::Rigid),
+            ],
+        ),
+        (
+            "rbe2+rbe3",
+            vec![
+                spec("a", "xmin", Spider::Rigid),
+                spec("b", "xmax", Spider::Distributed),
+            ],
+        ),
         (
             "rbe3 patch + rbe2 box",
-            vec![spec("p", "top", Spider::Distributed), spec("a", "xmin", Spider::Rigid)],
+            vec![
+                spec("p", "top", Spider::Distributed),
+                spec("a", "xmin", Spider::Rigid),
+            ],
         ),
     ] {
-        let patches = vec![("top".to_string(), "box:0.01,0.02,0,0.02,0.012,0.012".to_string())];
+        let patches = vec![(
+            "top".to_string(),
+            "box:0.01,0.02,0,0.02,0.012,0.012".to_string(),
+        )];
         let body = reduce_mesh(&mesh, &mat, &patches, &itfs, &opts(1500.0)).unwrap();
         let reference = dense_cb(&k, &m, mesh.nodes(), body.interfaces(), 1500.0);
         let nb = body.n_boundary();
-        assert!(body.n_modes() >= 3, "{label}: only {} modes", body.n_modes());
-        assert_eq!(body.n_modes(), reference.lambda.len(), "{label}: mode count");
+        assert!(
+            body.n_modes() >= 3,
+            "{label}: only {} modes",
+            body.n_modes()
+        );
+        assert_eq!(
+            body.n_modes(),
+            reference.lambda.len(),
+            "{label}: mode count"
+        );
         assert_eq!(body.sturm_count(), Some(body.n_modes()));
-        for (a, b) in body.fixed_interface_eigenvalues().iter().zip(&reference.lambda) {
+        for (a, b) in body
+            .fixed_interface_eigenvalues()
+            .iter()
+            .zip(&reference.lambda)
+        {
             assert!((a - b).abs() <= 1e-10 * b, "{label}: eigenvalue {a} vs {b}");
         }
         let (kb, mb) = sign_normalised(body.stiffness_matrix(), body.mass_matrix(), nb);
@@ -84,10 +114,24 @@ fn rbe2_and_rbe3_match_the_dense_reference() {
         // bound below is 2e-9, and 3e-10 for the modes below 0.8 × cutoff (measured up to 1.1e-10).
         let dmbb = scaled_diff(&sub(&mb, nb, nb), &sub(&reference.m_r, nb, nb));
         assert!(dmbb < 1e-10, "{label}: M_bb differs by {dmbb:e}");
-        assert!(dm < 2e-9, "{label}: M_r differs by {dm:e} at {:?}", worst_entry(&mb, &reference.m_r));
-        let low = reference.lambda.iter().filter(|&&l| l < (0.8f64 * 2.0 * std::f64::consts::PI * 1500.0).powi(2)).count();
-        let dlow = scaled_diff(&sub(&mb, nb + low, nb + low), &sub(&reference.m_r, nb + low, nb + low));
-        assert!(dlow < 3e-10, "{label}: M_r of the {low} modes below 0.8 x cutoff differs by {dlow:e}");
+        assert!(
+            dm < 2e-9,
+            "{label}: M_r differs by {dm:e} at {:?}",
+            worst_entry(&mb, &reference.m_r)
+        );
+        let low = reference
+            .lambda
+            .iter()
+            .filter(|&&l| l < (0.8f64 * 2.0 * std::f64::consts::PI * 1500.0).powi(2))
+            .count();
+        let dlow = scaled_diff(
+            &sub(&mb, nb + low, nb + low),
+            &sub(&reference.m_r, nb + low, nb + low),
+        );
+        assert!(
+            dlow < 3e-10,
+            "{label}: M_r of the {low} modes below 0.8 x cutoff differs by {dlow:e}"
+        );
         // Exact CB structure.
         for i in 0..nb {
             for j in 0..body.n_modes() {
@@ -104,7 +148,10 @@ fn rbe2_and_rbe3_match_the_dense_reference() {
             }
         }
         assert!(worst < 1e-10, "{label}: Guyan shapes differ by {worst:e}");
-        eprintln!("{label}: {} modes, K_r {dk:.1e}, M_r {dm:.1e}, shapes {worst:.1e}", body.n_modes());
+        eprintln!(
+            "{label}: {} modes, K_r {dk:.1e}, M_r {dm:.1e}, shapes {worst:.1e}",
+            body.n_modes()
+        );
     }
 }
 
@@ -112,7 +159,10 @@ fn rbe2_and_rbe3_match_the_dense_reference() {
 fn orthonormal_basis_rigid_modes_and_damping() {
     let mesh = small_box(ElementOrder::Tet10, 0.006);
     let mat = tissue();
-    let itfs = vec![spec("a", "xmin", Spider::Rigid), spec("b", "xmax", Spider::Distributed)];
+    let itfs = vec![
+        spec("a", "xmin", Spider::Rigid),
+        spec("b", "xmax", Spider::Distributed),
+    ];
     let body = reduce_mesh(&mesh, &mat, &[], &itfs, &opts(3000.0)).unwrap();
     let x = body.orthonormal_basis();
     let nr = body.n_coordinates();
@@ -123,7 +173,11 @@ fn orthonormal_basis_rigid_modes_and_damping() {
     for i in 0..nr {
         for j in 0..nr {
             let want = if i == j { 1.0 } else { 0.0 };
-            assert!((xtmx[(i, j)] - want).abs() < 1e-10, "XtMX[{i},{j}] = {}", xtmx[(i, j)]);
+            assert!(
+                (xtmx[(i, j)] - want).abs() < 1e-10,
+                "XtMX[{i},{j}] = {}",
+                xtmx[(i, j)]
+            );
             let want = if i == j { lam[i] } else { 0.0 };
             assert!((xtkx[(i, j)] - want).abs() < 1e-10 * top, "XtKX[{i},{j}]");
         }
@@ -155,29 +209,53 @@ fn orthonormal_basis_rigid_modes_and_damping() {
     for i in 0..nr {
         for j in 0..nr {
             let want = if i == j { coef[i] } else { 0.0 };
-            assert!((xcx[(i, j)] - want).abs() < 1e-9 * coef[nr - 1], "XtCX[{i},{j}]");
+            assert!(
+                (xcx[(i, j)] - want).abs() < 1e-9 * coef[nr - 1],
+                "XtCX[{i},{j}]"
+            );
         }
     }
     // Rayleigh: C_r = αM_r + βK_r exactly.
     let (alpha, beta) = (3.0, 2e-5);
-    let ray = body.with_damping(Damping::Rayleigh { alpha, beta }).unwrap();
+    let ray = body
+        .with_damping(Damping::Rayleigh { alpha, beta })
+        .unwrap();
     let c = ray.damping_matrix();
-    let want = Mat::<f64>::from_fn(nr, nr, |i, j| alpha * body.mass_matrix()[(i, j)] + beta * body.stiffness_matrix()[(i, j)]);
+    let want = Mat::<f64>::from_fn(nr, nr, |i, j| {
+        alpha * body.mass_matrix()[(i, j)] + beta * body.stiffness_matrix()[(i, j)]
+    });
     let d = scaled_diff(&c, &want);
     assert!(d < 1e-9, "Rayleigh damping matrix differs by {d:e}");
     // Band table.
     let table = body
         .with_damping(Damping::BandTable {
             bands: vec![
-                DampingBand { up_to_hz: f[8], ratio: 0.01 },
-                DampingBand { up_to_hz: 1e9, ratio: 0.2 },
+                DampingBand {
+                    up_to_hz: f[8],
+                    ratio: 0.01,
+                },
+                DampingBand {
+                    up_to_hz: 1e9,
+                    ratio: 0.2,
+                },
             ],
         })
         .unwrap();
     let z = table.modal_damping_ratios();
     assert_eq!(z[6], 0.01);
     assert_eq!(z[8], 0.2);
-    assert!(body.with_damping(Damping::ConstantRatio { ratio: -0.1 }).is_err());
-    assert!(body.with_damping(Damping::BandTable { bands: vec![] }).is_err());
-    assert_eq!(body.with_damping(Damping::LossFactor { eta: 0.1 }).unwrap().loss_factor(), Some(0.1));
+    assert!(
+        body.with_damping(Damping::ConstantRatio { ratio: -0.1 })
+            .is_err()
+    );
+    assert!(
+        body.with_damping(Damping::BandTable { bands: vec![] })
+            .is_err()
+    );
+    assert_eq!(
+        body.with_damping(Damping::LossFactor { eta: 0.1 })
+            .unwrap()
+            .loss_factor(),
+        Some(0.1)
+    );
 }

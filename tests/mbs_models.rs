@@ -212,9 +212,12 @@ fn parse_err(text: &str) -> String {
 
 fn build_err(text: &str) -> String {
     let m = modalflex::mbs::model::parse_model(text, Path::new("bad.toml")).unwrap();
-    m.build(Path::new("."), &mut modalflex::mbs::model::FileFlexSource)
-        .unwrap_err()
-        .to_string()
+    m.build(
+        Path::new("."),
+        &mut modalflex::mbs::model::FileFlexSource::default(),
+    )
+    .unwrap_err()
+    .to_string()
 }
 
 #[test]
@@ -265,7 +268,10 @@ fn bad_model_files_are_named_errors() {
     )
     .unwrap();
     let sys = m
-        .build(Path::new("."), &mut modalflex::mbs::model::FileFlexSource)
+        .build(
+            Path::new("."),
+            &mut modalflex::mbs::model::FileFlexSource::default(),
+        )
         .unwrap();
     assert_eq!(sys.redundant.len(), 5, "{:?}", sys.redundant);
     assert!(
@@ -286,7 +292,7 @@ fn no_convergence_reports_the_residual() {
         &m,
         Path::new("."),
         dir.path(),
-        &mut modalflex::mbs::model::FileFlexSource,
+        &mut modalflex::mbs::model::FileFlexSource::default(),
         0.0,
     )
     .unwrap_err()

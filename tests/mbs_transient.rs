@@ -154,3 +154,159 @@ fn pendulum_large_swing_energy_and_constraint_drift() {
     assert!(pos < 1e-10, "{pos}");
     assert!(tr.max_constraint_violation < 1e-10);
 }
+
+/// Complex amplitude at frequency f over the last `periods` periods (least squares).
+fn amplitude(t: &[f64], y: &[f64], f: f64, periods: f64) -> faer::c64 {
+    let t0 = t[t.len() - 1] - periods / f;
+    let mut a = nalgebra::Matrix3::<f64>::zeros();
+    let mut b = nalgebra::Vector3::<f64>::zeros();
+    for (ti, yi) in t.iter().zip(y) {
+        if *ti < t0 {
+            continue;
+        }
+        let (s, c) = (2.0 * PI * f * ti).sin_cos();
+        let r = nalgebra::Vector3::new(s, c, 1.0);
+        a += r * r.transpose();
+        b += r * *yi;
+    }
+    let x = a.lu().solve(&b).unwrap();
+    faer::c64::new(x[1], -x[0])
+}
+
+fn finger_with_signal(
+    sig: modalflex::mbs::model::SignalSpec,
+) -> (modalflex::mbs::model::ModelFile, System) {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/examples/finger-rigid.toml");
+    let mut m = modalflex::mbs::model::read_model(&path).unwrap();
+    let d = m.forces.iter_mut().find(|f| f.name == "drive").unwrap();
+    d.signal = Some(sig);
+    let sys = m
+        .build(
+            path.parent().unwrap(),
+            &mut modalflex::mbs::model::FileFlexSource::default(),
+        )
+        .unwrap();
+    (m, sys)
+}
+
+#[test]
+fn rigid_time_domain_matches_frequency_domain() {
+    use modalflex::mbs::frf::{FrfOptions, Probe, frf};
+    use modalflex::mbs::model::SignalSpec;
+    let (_, base) = finger_with_signal(SignalSpec {
+        kind: "constant".into(),
+        value: Some(0.0),
+        ..Default::default()
+    });
+    let eq = modalflex::mbs::statics::solve_statics(&base, &Default::default()).unwrap();
+    let lin = modalflex::mbs::linearise::linearise(&base, &eq).unwrap();
+    let pm = base.marker("middle.cm").unwrap();
+    let probe = Probe {
+        marker: pm,
+        direction: Vector3::y(),
+        rotational: false,
+    };
+    let drive = base
+        .forces
+        .iter()
+        .position(|f| f.name() == "drive")
+        .unwrap();
+    let outs = vec![
+        TransientOutput {
+            name: "y".into(),
+            kind: OutputKind::Displacement(pm, Vector3::y()),
+        },
+        TransientOutput {
+            name: "f".into(),
+            kind: OutputKind::Load(drive),
+        },
+        TransientOutput {
+            name: "a".into(),
+            kind: OutputKind::Acceleration(pm, Vector3::y()),
+        },
+    ];
+    for f in [40.0, 150.0] {
+        let (_, sys) = finger_with_signal(SignalSpec {
+            kind: "harmonic".into(),
+            amplitude: Some(1e-3),
+            freq_hz: Some(f),
+            ..Default::default()
+        });
+        let opts = IntegratorOptions {
+            duration_s: 1.0,
+            step_s: 1.0 / (200.0 * f),
+            ..Default::default()
+        };
+        let tr = integrate(&sys, &eq.state, &opts, &outs).unwrap();
+        let x = amplitude(&tr.t, tr.column("y").unwrap(), f, 10.0) / faer::c64::new(0.0, -1e-3);
+        let h = frf(
+            &base,
+            &lin,
+            &FrfOptions {
+                input: probe.clone(),
+                output: probe.clone(),
+                freqs_hz: vec![f],
+            },
+        )
+        .unwrap()
+        .receptance[0];
+        let e = (x - h).norm() / h.norm();
+        eprintln!(
+            "rigid stepped sine {f} Hz: {e:e} ({} steps, {:.2} s, {:.1} us/step)",
+            tr.steps,
+            tr.wall_s,
+            1e6 * tr.wall_s / tr.steps as f64
+        );
+        assert!(e < 0.01, "{f} Hz: {e}");
+    }
+    let dur = 4.0;
+    let (_, sys) = finger_with_signal(SignalSpec {
+        kind: "chirp".into(),
+        amplitude: Some(1e-3),
+        f0_hz: Some(1.0),
+        f1_hz: Some(300.0),
+        duration_s: Some(dur),
+        ..Default::default()
+    });
+    let h = 1.0 / 8192.0;
+    let opts = IntegratorOptions {
+        duration_s: dur + 0.5,
+        step_s: h,
+        ..Default::default()
+    };
+    let tr = integrate(&sys, &eq.state, &opts, &outs).unwrap();
+    let est = modalflex::biodyn::h1_estimate(
+        tr.column("f").unwrap(),
+        tr.column("a").unwrap(),
+        1.0 / h,
+        &modalflex::biodyn::WelchOptions {
+            segment_len: 8192,
+            overlap: 0.75,
+        },
+        Some((30.0, 250.0)),
+    )
+    .unwrap();
+    let am = est.apparent_mass;
+    let r = frf(
+        &base,
+        &lin,
+        &FrfOptions {
+            input: probe.clone(),
+            output: probe,
+            freqs_hz: am.freqs_hz().to_vec(),
+        },
+    )
+    .unwrap();
+    let amref = r.quantity(modalflex::mbs::FrfQuantity::ApparentMass);
+    let worst = (0..am.len())
+        .map(|i| (am.values()[i] - amref[i]).norm() / amref[i].norm())
+        .fold(0.0, f64::max);
+    eprintln!(
+        "rigid swept sine H1: worst {worst:e} over {} bins 30–250 Hz ({} steps, {:.2} s)",
+        am.len(),
+        tr.steps,
+        tr.wall_s
+    );
+    assert!(worst < 0.02, "{worst}");
+}

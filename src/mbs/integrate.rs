@@ -197,6 +197,7 @@ fn dyn_residual(
         EvalMode {
             tangent: true,
             statics: false,
+            geometric: false,
         },
     );
     let mut rx: Vec<f64> = ev.q.iter().map(|v| -v).collect();

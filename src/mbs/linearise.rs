@@ -67,6 +67,7 @@ pub fn linearise_at(sys: &System, st: &State, lambda: &[f64]) -> Result<LinearMo
         EvalMode {
             tangent: true,
             statics: true,
+            geometric: true,
         },
     );
     let k = ev.k.expect("tangent");

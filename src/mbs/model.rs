@@ -218,6 +218,13 @@ pub struct BodySpec {
     /// Flexible: path of a `.mfb` file (relative to the model file).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mfb: Option<String>,
+    /// Flexible: a reduction to run (or take from the cache), instead of `mfb`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reduction: Option<crate::modal::build::ReductionSpec>,
+    /// Flexible: cache file of the reduction (relative to the model file; default
+    /// `.modalflex-cache/<body>.mfb` beside the model).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cache: Option<String>,
     /// Flexible: modal damping ratio applied to every elastic mode (overrides the file's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub damping_ratio: Option<f64>,
@@ -593,19 +600,72 @@ pub trait FlexSource {
     fn flexible(&mut self, spec: &BodySpec, base_dir: &Path) -> Result<Arc<FlexBody>>;
 }
 
-/// The default source: reads `mfb` files (relative to the model file).
-pub struct FileFlexSource;
+/// The default source: reads `mfb` files, or runs an embedded `reduction` (reusing its cache
+/// file when the provenance matches). Paths are relative to the model file.
+#[derive(Clone, Debug, Default)]
+pub struct FileFlexSource {
+    /// Folder for reduction caches without an explicit `cache` key (default
+    /// `<model folder>/.modalflex-cache`).
+    pub cache_dir: Option<PathBuf>,
+    /// For each flexible body: (name, whether it came from the cache, reduction seconds).
+    pub log: Vec<(String, bool, f64)>,
+}
 
 impl FlexSource for FileFlexSource {
     fn flexible(&mut self, spec: &BodySpec, base_dir: &Path) -> Result<Arc<FlexBody>> {
-        let Some(mfb) = &spec.mfb else {
-            return Err(MbsError::Flexible {
-                body: spec.name.clone(),
-                message: "needs `mfb` (a reduced body file)".into(),
-            });
+        let ferr = |m: String| MbsError::Flexible {
+            body: spec.name.clone(),
+            message: m,
         };
-        let path: PathBuf = base_dir.join(mfb);
-        super::flexible::load_mfb(&spec.name, &path)
+        match (&spec.mfb, &spec.reduction) {
+            (Some(_), Some(_)) => Err(ferr("give `mfb` or `reduction`, not both".into())),
+            (None, None) => Err(ferr(
+                "needs `mfb` (a reduced body file) or `reduction` (a reduction spec)".into(),
+            )),
+            (Some(mfb), None) => {
+                no_key(
+                    spec.cache.is_some(),
+                    &format!("body `{}`", spec.name),
+                    "cache",
+                    "flexible with `mfb`",
+                )?;
+                let path: PathBuf = base_dir.join(mfb);
+                self.log.push((spec.name.clone(), true, 0.0));
+                super::flexible::load_mfb(&spec.name, &path)
+            }
+            (None, Some(red)) => {
+                let mut red = red.clone();
+                red.resolve_paths(base_dir);
+                let cache = match &spec.cache {
+                    Some(c) => base_dir.join(c),
+                    None => self
+                        .cache_dir
+                        .clone()
+                        .unwrap_or_else(|| base_dir.join(".modalflex-cache"))
+                        .join(format!("{}.mfb", spec.name)),
+                };
+                if let Some(d) = cache.parent() {
+                    std::fs::create_dir_all(d).map_err(|source| MbsError::Io {
+                        path: d.to_path_buf(),
+                        source,
+                    })?;
+                }
+                let t = std::time::Instant::now();
+                let (rb, cached) = red
+                    .reduce_cached(&cache, &crate::modal::EigenOptions::default())
+                    .map_err(|e| ferr(e.to_string()))?;
+                self.log
+                    .push((spec.name.clone(), cached, t.elapsed().as_secs_f64()));
+                let src = format!(
+                    "{} ({})",
+                    cache.display(),
+                    if cached { "cache" } else { "reduced" }
+                );
+                Ok(Arc::new(super::flexible::from_reduced(
+                    &spec.name, &rb, &src,
+                )?))
+            }
+        }
     }
 }
 
@@ -692,6 +752,8 @@ impl ModelFile {
             let kind = match bs.kind.as_str() {
                 "rigid" => {
                     no_key(bs.mfb.is_some(), &item, "mfb", "rigid")?;
+                    no_key(bs.reduction.is_some(), &item, "reduction", "rigid")?;
+                    no_key(bs.cache.is_some(), &item, "cache", "rigid")?;
                     no_key(bs.damping_ratio.is_some(), &item, "damping_ratio", "rigid")?;
                     no_key(bs.loss_factor.is_some(), &item, "loss_factor", "rigid")?;
                     let com = Vector3::from(bs.com.unwrap_or([0.0; 3]));
@@ -749,6 +811,9 @@ impl ModelFile {
                         ("density", bs.density.is_some()),
                         ("com", bs.com.is_some()),
                         ("mfb", bs.mfb.is_some()),
+                        ("reduction", bs.reduction.is_some()),
+                        ("damping_ratio", bs.damping_ratio.is_some()),
+                        ("loss_factor", bs.loss_factor.is_some()),
                     ] {
                         no_key(p, &item, k, "massless")?;
                     }

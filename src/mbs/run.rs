@@ -143,7 +143,7 @@ pub fn outputs(sys: &System, specs: &[OutputSpec]) -> Result<Vec<TransientOutput
 
 /// Runs a model file with the default flexible-body source; returns the summary JSON.
 pub fn run_file(path: &Path, out_dir: &Path) -> Result<Value> {
-    run_file_with(path, out_dir, &mut FileFlexSource)
+    run_file_with(path, out_dir, &mut FileFlexSource::default())
 }
 
 /// Runs a model file, taking flexible bodies from `flex`.

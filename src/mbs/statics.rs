@@ -57,6 +57,7 @@ fn residual(
         EvalMode {
             tangent,
             statics: true,
+            geometric: true,
         },
     );
     let rx: Vec<f64> = ev.q.iter().map(|v| -v).collect();

@@ -504,6 +504,10 @@ pub(crate) struct EvalMode {
     pub tangent: bool,
     /// Static loads (signals at their static value, no time dependence).
     pub statics: bool,
+    /// Include the geometric (second-derivative) stiffness of loaded joints, springs and
+    /// bushings in the tangent. Linearisation needs it; a time step's Newton converges without
+    /// it (at a slightly lower rate) and is several times cheaper.
+    pub geometric: bool,
 }
 
 /// The assembled multibody system.
@@ -874,6 +878,7 @@ impl System {
         fs: &SVector<f64, 6>,
         dfs: &SMatrix<f64, 6, 6>,
         dfv: &SMatrix<f64, 6, 6>,
+        geometric: bool,
         ev: &mut Eval,
     ) {
         let w = rel.j.transpose() * fs;
@@ -883,7 +888,9 @@ impl System {
         self.scatter_wrench(eb, &wb, &mut ev.q, ev.k.as_mut());
         if let Some(k) = ev.k.as_mut() {
             let mut km = -(rel.j.transpose() * dfs * rel.j);
-            km -= kinematics::relative_hessian(&ea.frame, &eb.frame, fs);
+            if geometric {
+                km -= kinematics::relative_hessian(&ea.frame, &eb.frame, fs);
+            }
             let km = DMatrix::from_column_slice(12, 12, km.as_slice());
             self.scatter_matrix(&[ea, eb], &km, k);
         }
@@ -941,7 +948,7 @@ impl System {
                     }
                 }
             }
-            self.relative_element(&ea, &eb, &rel, &fs, &dfs, &dfv, &mut ev);
+            self.relative_element(&ea, &eb, &rel, &fs, &dfs, &dfv, mode.geometric, &mut ev);
         }
         for (fi, f) in self.forces.iter().enumerate() {
             match f {
@@ -958,6 +965,7 @@ impl System {
                         &fs,
                         &(-b.stiffness),
                         &(-b.damping),
+                        mode.geometric,
                         &mut ev,
                     );
                 }

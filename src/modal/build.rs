@@ -159,7 +159,13 @@ pub fn reduce_mesh(
         source: "in-memory mesh".into(),
         ..Default::default()
     });
-    prov.key_sha256 = reduction_key(&prov.mesh_sha256, Some(material), &itfs, opts.max_freq_hz, opts.keep_shapes);
+    prov.key_sha256 = reduction_key(
+        &prov.mesh_sha256,
+        Some(material),
+        &itfs,
+        opts.max_freq_hz,
+        opts.keep_shapes,
+    );
     prov.created_by = format!("modalflex {}", env!("CARGO_PKG_VERSION"));
     let body_mesh = BodyMesh {
         order: mesh.order(),
@@ -258,7 +264,10 @@ impl ReductionSpec {
     }
 
     fn patches_vec(&self) -> Vec<(String, String)> {
-        self.patches.iter().map(|(k, v)| (k.clone(), v.clone())).collect()
+        self.patches
+            .iter()
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect()
     }
 
     /// Reads the mesh and reduces (no cache).
@@ -269,7 +278,10 @@ impl ReductionSpec {
                 source: e,
             })
         })?;
-        let (mesh, _) = crate::mesh::gmsh::parse_msh(&String::from_utf8_lossy(&bytes), &self.mesh.display().to_string())?;
+        let (mesh, _) = crate::mesh::gmsh::parse_msh(
+            &String::from_utf8_lossy(&bytes),
+            &self.mesh.display().to_string(),
+        )?;
         let opts = ReduceOptions {
             max_freq_hz: self.max_freq_hz,
             damping: self.damping.clone(),
@@ -282,7 +294,13 @@ impl ReductionSpec {
                 ..Default::default()
             }),
         };
-        reduce_mesh(&mesh, &self.material, &self.patches_vec(), &self.interfaces, &opts)
+        reduce_mesh(
+            &mesh,
+            &self.material,
+            &self.patches_vec(),
+            &self.interfaces,
+            &opts,
+        )
     }
 
     /// The reduction key this spec gives (reads the mesh file to hash it and resolve the
@@ -294,15 +312,32 @@ impl ReductionSpec {
                 source: e,
             })
         })?;
-        let (mesh, _) = crate::mesh::gmsh::parse_msh(&String::from_utf8_lossy(&bytes), &self.mesh.display().to_string())?;
-        let itfs = interface::resolve(&SetSource::from_mesh(&mesh), &self.patches_vec(), &self.interfaces)?;
-        Ok(reduction_key(&sha256_hex(&bytes), Some(&self.material), &itfs, self.max_freq_hz, self.keep_shapes))
+        let (mesh, _) = crate::mesh::gmsh::parse_msh(
+            &String::from_utf8_lossy(&bytes),
+            &self.mesh.display().to_string(),
+        )?;
+        let itfs = interface::resolve(
+            &SetSource::from_mesh(&mesh),
+            &self.patches_vec(),
+            &self.interfaces,
+        )?;
+        Ok(reduction_key(
+            &sha256_hex(&bytes),
+            Some(&self.material),
+            &itfs,
+            self.max_freq_hz,
+            self.keep_shapes,
+        ))
     }
 
     /// The body of this spec from `cache` (a `.mfb` path) when its provenance key matches,
     /// else a fresh reduction written to `cache` (atomically). Returns the body and whether
     /// it came from the cache. The damping of the spec is applied either way.
-    pub fn reduce_cached(&self, cache: &Path, eigen: &EigenOptions) -> Result<(ReducedBody, bool), BuildError> {
+    pub fn reduce_cached(
+        &self,
+        cache: &Path,
+        eigen: &EigenOptions,
+    ) -> Result<(ReducedBody, bool), BuildError> {
         let key = self.key()?;
         if cache.exists()
             && let Ok(body) = super::mfb::read(cache, &super::mfb::ReadOptions::default())

@@ -26,9 +26,9 @@
 use std::sync::Arc;
 use std::time::Instant;
 
+use faer::linalg::solvers::{DenseSolveCore, SolveCore};
 use faer::sparse::linalg::matmul::sparse_dense_matmul;
 use faer::sparse::{Pair, SparseColMat, SparseColMatRef, SymbolicSparseColMat};
-use faer::linalg::solvers::{DenseSolveCore, SolveCore};
 use faer::{Accum, Mat, MatRef, Par};
 
 use super::eigen::{self, EigenError, EigenOptions, ModeSelection, Progress};
@@ -52,7 +52,9 @@ pub enum CbError {
     )]
     InteriorNotDefinite(String),
     /// A distributing spider's constraints are rank deficient.
-    #[error("interface `{0}`: the distributing-spider constraints are rank deficient (nodes collinear or weights zero)")]
+    #[error(
+        "interface `{0}`: the distributing-spider constraints are rank deficient (nodes collinear or weights zero)"
+    )]
     Rbe3Rank(String),
     /// An option is out of range.
     #[error("invalid option `{name}`: {reason}")]
@@ -239,9 +241,13 @@ fn rbe3_rows(coords: &[[f64; 3]], itf: &InterfaceInfo, _k: usize) -> Result<Rbe3
     let nodes = &itf.slave_nodes;
     let s = nodes.len();
     // B (3s × 6) stacks G_s; W = diag(w_s ⊗ 1₃).
-    let b = Mat::<f64>::from_fn(3 * s, 6, |r, c| itf.rigid_map(coords[nodes[r / 3]])[r % 3][c]);
+    let b = Mat::<f64>::from_fn(3 * s, 6, |r, c| {
+        itf.rigid_map(coords[nodes[r / 3]])[r % 3][c]
+    });
     let w: Vec<f64> = (0..3 * s).map(|r| itf.weights[r / 3]).collect();
-    let btwb = Mat::<f64>::from_fn(6, 6, |i, j| (0..3 * s).map(|r| b[(r, i)] * w[r] * b[(r, j)]).sum());
+    let btwb = Mat::<f64>::from_fn(6, 6, |i, j| {
+        (0..3 * s).map(|r| b[(r, i)] * w[r] * b[(r, j)]).sum()
+    });
     let llt = btwb
         .llt(faer::Side::Lower)
         .map_err(|_| CbError::Rbe3Rank(itf.name.clone()))?;
@@ -260,7 +266,11 @@ fn rbe3_rows(coords: &[[f64; 3]], itf: &InterfaceInfo, _k: usize) -> Result<Rbe3
         })
         .fold(0.0, f64::max)
         .max(f64::MIN_POSITIVE);
-    let scaled = Mat::<f64>::from_fn(6, 3 * s, |i, r| if i < 3 { a[(i, r)] } else { radius * a[(i, r)] });
+    let scaled = Mat::<f64>::from_fn(
+        6,
+        3 * s,
+        |i, r| if i < 3 { a[(i, r)] } else { radius * a[(i, r)] },
+    );
     // Greedy column pivoting (modified Gram–Schmidt on the columns of the scaled A).
     let mut work = scaled.clone();
     let mut chosen: Vec<usize> = Vec::with_capacity(6);
@@ -272,7 +282,10 @@ fn rbe3_rows(coords: &[[f64; 3]], itf: &InterfaceInfo, _k: usize) -> Result<Rbe3
         let (best, norm) = (0..3 * s)
             .filter(|r| !chosen.contains(r))
             .map(|r| (r, (0..6).map(|i| work[(i, r)].powi(2)).sum::<f64>().sqrt()))
-            .fold((usize::MAX, -1.0), |acc, x| if x.1 > acc.1 { x } else { acc });
+            .fold(
+                (usize::MAX, -1.0),
+                |acc, x| if x.1 > acc.1 { x } else { acc },
+            );
         if best == usize::MAX || norm <= 1e-10 * scale {
             return Err(CbError::Rbe3Rank(itf.name.clone()));
         }
@@ -332,11 +345,17 @@ pub fn common_pattern(
     k: SparseColMatRef<'_, usize, f64>,
     m: SparseColMatRef<'_, usize, f64>,
 ) -> Result<(SparseColMat<usize, f64>, SparseColMat<usize, f64>), CbError> {
-    let owned = |a: SparseColMatRef<'_, usize, f64>, s: f64| -> Result<SparseColMat<usize, f64>, CbError> {
-        let sym = a.symbolic().to_owned().map_err(sparse_err)?;
-        Ok(SparseColMat::new(sym, a.val().iter().map(|v| v * s).collect()))
-    };
-    if k.symbolic().col_ptr() == m.symbolic().col_ptr() && k.symbolic().row_idx() == m.symbolic().row_idx() {
+    let owned =
+        |a: SparseColMatRef<'_, usize, f64>, s: f64| -> Result<SparseColMat<usize, f64>, CbError> {
+            let sym = a.symbolic().to_owned().map_err(sparse_err)?;
+            Ok(SparseColMat::new(
+                sym,
+                a.val().iter().map(|v| v * s).collect(),
+            ))
+        };
+    if k.symbolic().col_ptr() == m.symbolic().col_ptr()
+        && k.symbolic().row_idx() == m.symbolic().row_idx()
+    {
         return Ok((owned(k, 1.0)?, owned(m, 1.0)?));
     }
     let ku = faer::sparse::ops::add(k, owned(m, 0.0)?.as_ref()).map_err(sparse_err)?;
@@ -362,8 +381,12 @@ impl HatSystem {
                 m.ncols()
             )));
         }
-        if k.symbolic().row_idx() != m.symbolic().row_idx() || k.symbolic().col_ptr() != m.symbolic().col_ptr() {
-            return Err(CbError::Shape("K and M must share one sparsity pattern".into()));
+        if k.symbolic().row_idx() != m.symbolic().row_idx()
+            || k.symbolic().col_ptr() != m.symbolic().col_ptr()
+        {
+            return Err(CbError::Shape(
+                "K and M must share one sparsity pattern".into(),
+            ));
         }
         let (ni, nb) = (t.n_interior, t.n_boundary);
         // Kept block: filter the columns and rows of the kept DOFs (indices stay sorted
@@ -427,9 +450,10 @@ impl HatSystem {
         let mut kii = SparseColMat::new(sym.clone(), kv);
         let mut mii = SparseColMat::new(sym, mv);
         if !corr_pairs.is_empty() {
-            let (csym, argsort) =
-                SymbolicSparseColMat::try_new_from_indices(ni, ni, &corr_pairs).map_err(sparse_err)?;
-            let ck = SparseColMat::new_from_argsort(csym.clone(), &argsort, &corr_k).map_err(sparse_err)?;
+            let (csym, argsort) = SymbolicSparseColMat::try_new_from_indices(ni, ni, &corr_pairs)
+                .map_err(sparse_err)?;
+            let ck = SparseColMat::new_from_argsort(csym.clone(), &argsort, &corr_k)
+                .map_err(sparse_err)?;
             let cm = SparseColMat::new_from_argsort(csym, &argsort, &corr_m).map_err(sparse_err)?;
             kii = faer::sparse::ops::add(kii.as_ref(), ck.as_ref()).map_err(sparse_err)?;
             mii = faer::sparse::ops::add(mii.as_ref(), cm.as_ref()).map_err(sparse_err)?;
@@ -448,7 +472,9 @@ impl HatSystem {
 
     /// The whole K̂ and M̂ (n_I + n_B square, sparse, both triangles, one pattern): the
     /// unreduced model with the same spiders, for full-model FRFs and eigen solutions.
-    pub fn assembled(&self) -> Result<(SparseColMat<usize, f64>, SparseColMat<usize, f64>), CbError> {
+    pub fn assembled(
+        &self,
+    ) -> Result<(SparseColMat<usize, f64>, SparseColMat<usize, f64>), CbError> {
         let (ni, nb) = (self.kib.nrows(), self.kib.ncols());
         let n = ni + nb;
         let mut pairs = Vec::with_capacity(self.kii.val().len() + 2 * ni * nb / 4 + nb * nb);
@@ -483,7 +509,8 @@ impl HatSystem {
                 mv.push(self.mbb[(c, b)]);
             }
         }
-        let (sym, argsort) = SymbolicSparseColMat::try_new_from_indices(n, n, &pairs).map_err(sparse_err)?;
+        let (sym, argsort) =
+            SymbolicSparseColMat::try_new_from_indices(n, n, &pairs).map_err(sparse_err)?;
         let k = SparseColMat::new_from_argsort(sym.clone(), &argsort, &kv).map_err(sparse_err)?;
         let m = SparseColMat::new_from_argsort(sym, &argsort, &mv).map_err(sparse_err)?;
         Ok((k, m))
@@ -584,7 +611,10 @@ pub fn reduce(
     if !(opts.max_freq_hz.is_finite() && opts.max_freq_hz > 0.0) {
         return Err(CbError::InvalidOption {
             name: "max_freq_hz",
-            reason: format!("the cutoff must be a positive number of Hz, got {}", opts.max_freq_hz),
+            reason: format!(
+                "the cutoff must be a positive number of Hz, got {}",
+                opts.max_freq_hz
+            ),
         });
     }
     let par = opts.eigen.par;
@@ -610,14 +640,18 @@ pub fn reduce(
     let mut t_cm = t1.elapsed().as_secs_f64();
     say(
         opts,
-        &format!("constraint modes: {nb} in one block solve, residual {constraint_residual:.1e} ({t_cm:.2} s)"),
+        &format!(
+            "constraint modes: {nb} in one block solve, residual {constraint_residual:.1e} ({t_cm:.2} s)"
+        ),
     );
 
     let t2 = Instant::now();
     let modes = eigen::solve(
         hat.kii.as_ref(),
         hat.mii.as_ref(),
-        ModeSelection::BelowFrequency { max_hz: opts.max_freq_hz },
+        ModeSelection::BelowFrequency {
+            max_hz: opts.max_freq_hz,
+        },
         &opts.eigen,
     )?;
     let t_eigen = t2.elapsed().as_secs_f64();
@@ -641,7 +675,14 @@ pub fn reduce(
     let t3 = Instant::now();
     // Y = M̂_II Ψ + M̂_IB.
     let mut y = hat.mib.clone();
-    sparse_dense_matmul(y.as_mut(), Accum::Add, hat.mii.as_ref(), psi.as_ref(), 1.0, par);
+    sparse_dense_matmul(
+        y.as_mut(),
+        Accum::Add,
+        hat.mii.as_ref(),
+        psi.as_ref(),
+        1.0,
+        par,
+    );
     let nr = nb + nq;
     let mut k_r = Mat::<f64>::zeros(nr, nr);
     let mut m_r = Mat::<f64>::zeros(nr, nr);
@@ -705,7 +746,14 @@ fn constraint_modes_with(
     let mut psi = Mat::<f64>::from_fn(hat.kib.nrows(), hat.kib.ncols(), |i, j| -hat.kib[(i, j)]);
     factor.solve_in_place(psi.as_mut(), par);
     let mut res = hat.kib.clone();
-    sparse_dense_matmul(res.as_mut(), Accum::Add, hat.kii.as_ref(), psi.as_ref(), 1.0, par);
+    sparse_dense_matmul(
+        res.as_mut(),
+        Accum::Add,
+        hat.kii.as_ref(),
+        psi.as_ref(),
+        1.0,
+        par,
+    );
     let rel = res.norm_l2() / hat.kib.norm_l2().max(f64::MIN_POSITIVE);
     if !(rel < 1e-6) {
         return Err(CbError::InteriorNotDefinite(format!(
@@ -755,7 +803,14 @@ fn refine_modes(
         return Ok((Vec::new(), phi.clone()));
     }
     let mut mphi = Mat::<f64>::zeros(ni, nq);
-    sparse_dense_matmul(mphi.as_mut(), Accum::Replace, hat.mii.as_ref(), phi.as_ref(), 1.0, par);
+    sparse_dense_matmul(
+        mphi.as_mut(),
+        Accum::Replace,
+        hat.mii.as_ref(),
+        phi.as_ref(),
+        1.0,
+        par,
+    );
     let mut z = mphi.clone();
     factor.solve_in_place(z.as_mut(), par);
     for j in 0..nq {
@@ -772,7 +827,14 @@ fn refine_modes(
         }
     }
     let mut mz = Mat::<f64>::zeros(ni, nq);
-    sparse_dense_matmul(mz.as_mut(), Accum::Replace, hat.mii.as_ref(), z.as_ref(), 1.0, par);
+    sparse_dense_matmul(
+        mz.as_mut(),
+        Accum::Replace,
+        hat.mii.as_ref(),
+        z.as_ref(),
+        1.0,
+        par,
+    );
     let b = z.transpose() * &mz;
     let sym = |x: &Mat<f64>| Mat::<f64>::from_fn(nq, nq, |i, j| 0.5 * (x[(i, j)] + x[(j, i)]));
     let (theta, c) = super::reduced::dense_generalized_eigen(sym(&a).as_ref(), sym(&b).as_ref())

@@ -88,7 +88,9 @@ impl Damping {
             if v.is_finite() && v >= 0.0 {
                 Ok(())
             } else {
-                Err(DampingError(format!("{name} = {v} must be finite and >= 0")))
+                Err(DampingError(format!(
+                    "{name} = {v} must be finite and >= 0"
+                )))
             }
         };
         match self {
@@ -172,7 +174,10 @@ impl Damping {
                     .iter()
                     .map(|b| format!("{} below {} Hz", b.ratio, b.up_to_hz))
                     .collect();
-                format!("modal damping table: {} (above: the last ratio)", b.join(", "))
+                format!(
+                    "modal damping table: {} (above: the last ratio)",
+                    b.join(", ")
+                )
             }
             Damping::Rayleigh { alpha, beta } => {
                 format!("Rayleigh damping alpha = {alpha} 1/s, beta = {beta} s")

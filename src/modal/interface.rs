@@ -188,9 +188,9 @@ impl Selector {
             selector: text.to_string(),
             reason,
         };
-        let (kind, rest) = text
-            .split_once(':')
-            .ok_or_else(|| bad("expected `box:X0,X1,Y0,Y1,Z0,Z1` or `sector:THETA0,THETA1,Z0,Z1`".into()))?;
+        let (kind, rest) = text.split_once(':').ok_or_else(|| {
+            bad("expected `box:X0,X1,Y0,Y1,Z0,Z1` or `sector:THETA0,THETA1,Z0,Z1`".into())
+        })?;
         let values: Vec<f64> = rest
             .split(',')
             .map(|t| {
@@ -267,7 +267,9 @@ impl Selector {
         let tol = 1e-9 * bbox_diagonal(nodes);
         match *self {
             Selector::Box { min, max } => (0..nodes.len())
-                .filter(|&n| (0..3).all(|i| nodes[n][i] >= min[i] - tol && nodes[n][i] <= max[i] + tol))
+                .filter(|&n| {
+                    (0..3).all(|i| nodes[n][i] >= min[i] - tol && nodes[n][i] <= max[i] + tol)
+                })
                 .collect(),
             Selector::Sector {
                 theta0_deg,
@@ -634,7 +636,12 @@ fn collinear(coords: &[[f64; 3]], nodes: &[usize]) -> Option<String> {
 
 /// Normalised weights (sum 1) of the slave nodes and the weighting actually used.
 fn weights(source: &SetSource<'_>, nodes: &[usize], how: Weighting) -> (Vec<f64>, Weighting) {
-    let equal = || (vec![1.0 / nodes.len() as f64; nodes.len()], Weighting::Equal);
+    let equal = || {
+        (
+            vec![1.0 / nodes.len() as f64; nodes.len()],
+            Weighting::Equal,
+        )
+    };
     if how == Weighting::Equal || source.faces.is_empty() {
         return equal();
     }

@@ -87,7 +87,9 @@ pub enum MfbError {
         reason: String,
     },
     /// Written by a newer modalflex.
-    #[error("{file}: format version {found} is newer than this modalflex reads ({supported}); upgrade modalflex")]
+    #[error(
+        "{file}: format version {found} is newer than this modalflex reads ({supported}); upgrade modalflex"
+    )]
     FutureVersion {
         /// File.
         file: String,
@@ -266,15 +268,31 @@ pub fn write(body: &ReducedBody, path: &Path) -> Result<(), MfbError> {
     let nr = body.n_coordinates();
     let mut arrays: Vec<(&str, [u64; 2], Data<'_>)> = vec![
         ("mass_matrix", [nr as u64; 2], Data::F64(mat_vec(&body.m_r))),
-        ("stiffness_matrix", [nr as u64; 2], Data::F64(mat_vec(&body.k_r))),
-        ("damping_matrix", [nr as u64; 2], Data::F64(mat_vec(&body.damping_matrix()))),
+        (
+            "stiffness_matrix",
+            [nr as u64; 2],
+            Data::F64(mat_vec(&body.k_r)),
+        ),
+        (
+            "damping_matrix",
+            [nr as u64; 2],
+            Data::F64(mat_vec(&body.damping_matrix())),
+        ),
         (
             "fixed_interface_eigenvalues",
             [body.n_modes() as u64, 1],
             Data::F64(body.fixed_eigenvalues.clone()),
         ),
-        ("orthonormal_eigenvalues", [nr as u64, 1], Data::F64(body.ortho_eigenvalues.clone())),
-        ("orthonormal_basis", [nr as u64; 2], Data::F64(mat_vec(&body.ortho_basis))),
+        (
+            "orthonormal_eigenvalues",
+            [nr as u64, 1],
+            Data::F64(body.ortho_eigenvalues.clone()),
+        ),
+        (
+            "orthonormal_basis",
+            [nr as u64; 2],
+            Data::F64(mat_vec(&body.ortho_basis)),
+        ),
         (
             "nodes",
             [body.nodes.len() as u64, 3],
@@ -309,7 +327,11 @@ pub fn write(body: &ReducedBody, path: &Path) -> Result<(), MfbError> {
             file: path.display().to_string(),
             reason: e.to_string(),
         })?;
-        arrays.push(("shapes", [s.nrows() as u64, s.ncols() as u64], Data::F64(mat_vec(&s))));
+        arrays.push((
+            "shapes",
+            [s.nrows() as u64, s.ncols() as u64],
+            Data::F64(mat_vec(&s)),
+        ));
     }
     // Bytes and index.
     let mut entries = Vec::with_capacity(arrays.len());
@@ -345,10 +367,9 @@ pub fn write(body: &ReducedBody, path: &Path) -> Result<(), MfbError> {
         interfaces: body.interfaces.clone(),
         counts: Counts {
             nodes: body.nodes.len() as u64,
-            elements: body
-                .mesh
-                .as_ref()
-                .map_or(0, |m| (m.elements.len() / m.order.nodes_per_element()) as u64),
+            elements: body.mesh.as_ref().map_or(0, |m| {
+                (m.elements.len() / m.order.nodes_per_element()) as u64
+            }),
             interfaces: body.interfaces.len() as u64,
             boundary_dofs: body.n_boundary() as u64,
             modes: body.n_modes() as u64,
@@ -432,10 +453,11 @@ fn check_start(file: &str, head: &[u8], len: u64) -> Result<u64, MfbError> {
 
 fn parse_header(file: &str, json: &[u8]) -> Result<MfbHeader, MfbError> {
     // Check the version first, so a future file with new fields says "newer", not "corrupt".
-    let value: serde_json::Value = serde_json::from_slice(json).map_err(|e| MfbError::BadHeader {
-        file: file.into(),
-        reason: e.to_string(),
-    })?;
+    let value: serde_json::Value =
+        serde_json::from_slice(json).map_err(|e| MfbError::BadHeader {
+            file: file.into(),
+            reason: e.to_string(),
+        })?;
     let version = value
         .get("format_version")
         .and_then(|v| v.as_u64())
@@ -488,7 +510,9 @@ pub fn from_bytes(bytes: &[u8], file: &str, opts: &ReadOptions) -> Result<Reduce
     };
     let find = |name: &str| h.arrays.iter().find(|a| a.name == name);
     let raw = |e: &ArrayEntry| -> Result<&[u8], MfbError> {
-        let n = e.shape[0].checked_mul(e.shape[1]).and_then(|n| n.checked_mul(8));
+        let n = e.shape[0]
+            .checked_mul(e.shape[1])
+            .and_then(|n| n.checked_mul(8));
         let end = n.and_then(|n| e.offset.checked_add(n));
         match end {
             Some(end) if end <= data.len() as u64 => {
@@ -550,13 +574,18 @@ pub fn from_bytes(bytes: &[u8], file: &str, opts: &ReadOptions) -> Result<Reduce
     let ortho = f64s("orthonormal_eigenvalues", [nr, 1])?;
     let basis = to_mat(f64s("orthonormal_basis", [nr, nr])?, nru, nru);
     let xyz = f64s("nodes", [c.nodes, 3])?;
-    let nodes: Vec<[f64; 3]> = (0..nn).map(|i| [xyz[i], xyz[nn + i], xyz[2 * nn + i]]).collect();
+    let nodes: Vec<[f64; 3]> = (0..nn)
+        .map(|i| [xyz[i], xyz[nn + i], xyz[2 * nn + i]])
+        .collect();
     let mesh = match (h.element_order, find("elements")) {
         (Some(deg), Some(e)) => {
             let order = ElementOrder::from_degree(deg).map_err(|e| inconsistent(e.to_string()))?;
             let npe = order.nodes_per_element() as u64;
             if e.dtype != "u64" || e.shape != [npe, c.elements] {
-                return Err(inconsistent(format!("array `elements` has shape {:?}", e.shape)));
+                return Err(inconsistent(format!(
+                    "array `elements` has shape {:?}",
+                    e.shape
+                )));
             }
             let s = raw(e)?;
             let elements: Vec<usize> = s
@@ -569,7 +598,11 @@ pub fn from_bytes(bytes: &[u8], file: &str, opts: &ReadOptions) -> Result<Reduce
             Some(Arc::new(BodyMesh { order, elements }))
         }
         (None, None) => None,
-        _ => return Err(inconsistent("element order and connectivity disagree".into())),
+        _ => {
+            return Err(inconsistent(
+                "element order and connectivity disagree".into(),
+            ));
+        }
     };
     let moments = match &h.moments {
         Some(s) => {

@@ -156,7 +156,12 @@ fn node_mass(m: SparseColMatRef<'_, usize, f64>) -> Option<faer::sparse::SparseC
     let mut trips = Vec::new();
     for q3 in 0..3 * n {
         let (q, cq) = (q3 / 3, q3 % 3);
-        for (&p3, &v) in m.symbolic().row_idx_of_col_raw(q3).iter().zip(m.val_of_col(q3)) {
+        for (&p3, &v) in m
+            .symbolic()
+            .row_idx_of_col_raw(q3)
+            .iter()
+            .zip(m.val_of_col(q3))
+        {
             let (p, cp) = (p3 / 3, p3 % 3);
             if cp != cq {
                 if v.abs() > tol {
@@ -172,7 +177,12 @@ fn node_mass(m: SparseColMatRef<'_, usize, f64>) -> Option<faer::sparse::SparseC
     for q in 0..n {
         for c in 1..3 {
             let col = 3 * q + c;
-            for (&p3, &v) in m.symbolic().row_idx_of_col_raw(col).iter().zip(m.val_of_col(col)) {
+            for (&p3, &v) in m
+                .symbolic()
+                .row_idx_of_col_raw(col)
+                .iter()
+                .zip(m.val_of_col(col))
+            {
                 if p3 % 3 == c {
                     let p = p3 / 3;
                     let x = s
@@ -209,13 +219,27 @@ pub fn shape_moments(
         .iter()
         .map(|ua| {
             let mut out = Mat::<f64>::zeros(n, nr);
-            sparse_dense_matmul(out.as_mut(), Accum::Replace, ms.as_ref(), ua.as_ref(), 1.0, par);
+            sparse_dense_matmul(
+                out.as_mut(),
+                Accum::Replace,
+                ms.as_ref(),
+                ua.as_ref(),
+                1.0,
+                par,
+            );
             out
         })
         .collect();
     let x = Mat::<f64>::from_fn(n, 4, |p, b| if b < 3 { nodes[p][b] } else { 1.0 });
     let mut mx = Mat::<f64>::zeros(n, 4);
-    sparse_dense_matmul(mx.as_mut(), Accum::Replace, ms.as_ref(), x.as_ref(), 1.0, par);
+    sparse_dense_matmul(
+        mx.as_mut(),
+        Accum::Replace,
+        ms.as_ref(),
+        x.as_ref(),
+        1.0,
+        par,
+    );
     let xtmx = x.transpose() * &mx; // 4 × 4: [coords, 1]
     let w0 = xtmx[(3, 3)];
     let w1 = [xtmx[(3, 0)], xtmx[(3, 1)], xtmx[(3, 2)]];
@@ -259,7 +283,8 @@ pub fn shape_moments(
 impl ShapeMoments {
     /// The moments for the CB coordinates `keep` (slicing when modes are disabled).
     pub fn select(&self, keep: &[usize]) -> ShapeMoments {
-        let cols = |a: &Mat<f64>| Mat::<f64>::from_fn(a.nrows(), keep.len(), |i, j| a[(i, keep[j])]);
+        let cols =
+            |a: &Mat<f64>| Mat::<f64>::from_fn(a.nrows(), keep.len(), |i, j| a[(i, keep[j])]);
         ShapeMoments {
             w0: self.w0,
             w1: self.w1,
@@ -286,7 +311,9 @@ impl ShapeMoments {
             a3: self
                 .a3
                 .iter()
-                .map(|b| Mat::<f64>::from_fn(b.nrows(), b.ncols(), |i, j| r * f(i) * f(j) * b[(i, j)]))
+                .map(|b| {
+                    Mat::<f64>::from_fn(b.nrows(), b.ncols(), |i, j| r * f(i) * f(j) * b[(i, j)])
+                })
                 .collect(),
         }
     }
@@ -344,7 +371,9 @@ impl InertiaInvariants {
         let i3m = &mo.a1 * xe; // 3 × ne
         let p = &mo.a2 * xe; // 9 × ne: p[(3b + a, j)] = ∫ρ x_b φ_j,a
         let g: Vec<Mat<f64>> = mo.a3.iter().map(|blk| xe.transpose() * blk * xe).collect();
-        let i3 = (0..ne).map(|j| [i3m[(0, j)], i3m[(1, j)], i3m[(2, j)]]).collect();
+        let i3 = (0..ne)
+            .map(|j| [i3m[(0, j)], i3m[(1, j)], i3m[(2, j)]])
+            .collect();
         let i4 = (0..ne)
             .map(|j| {
                 std::array::from_fn(|a| {
@@ -375,17 +404,22 @@ impl InertiaInvariants {
                     }
                     i5[3 * o + a] = s;
                     for b in 0..3 {
-                        i9[9 * o + 3 * a + b] = if a == b { tr } else { 0.0 } - g[3 * b + a][(j, k)];
+                        i9[9 * o + 3 * a + b] =
+                            if a == b { tr } else { 0.0 } - g[3 * b + a][(j, k)];
                     }
                 }
             }
         }
         let tr2 = mo.w2[0][0] + mo.w2[1][1] + mo.w2[2][2];
-        let i7 = std::array::from_fn(|a| std::array::from_fn(|b| if a == b { tr2 } else { 0.0 } - mo.w2[b][a]));
+        let i7 = std::array::from_fn(|a| {
+            std::array::from_fn(|b| if a == b { tr2 } else { 0.0 } - mo.w2[b][a])
+        });
         let i8 = (0..ne)
             .map(|j| {
                 let tr = p[(0, j)] + p[(4, j)] + p[(8, j)];
-                std::array::from_fn(|a| std::array::from_fn(|b| p[(3 * b + a, j)] - if a == b { tr } else { 0.0 }))
+                std::array::from_fn(|a| {
+                    std::array::from_fn(|b| p[(3 * b + a, j)] - if a == b { tr } else { 0.0 })
+                })
             })
             .collect();
         InertiaInvariants {
@@ -534,7 +568,10 @@ impl ReducedBody {
         let rigid = self.rigid_vectors();
         // Free body? Rigid motions must carry (almost) no strain energy.
         let kr_r = &self.k_r * &rigid;
-        let scale = lambda.iter().fold(0.0f64, |a, &l| a.max(l.abs())).max(f64::MIN_POSITIVE);
+        let scale = lambda
+            .iter()
+            .fold(0.0f64, |a, &l| a.max(l.abs()))
+            .max(f64::MIN_POSITIVE);
         let energy = (rigid.transpose() * &kr_r).norm_l2();
         let free = nr >= 6 && energy <= 1e-8 * scale;
         if !free {
@@ -672,7 +709,10 @@ impl ReducedBody {
 
     /// Fixed-interface frequencies (Hz).
     pub fn fixed_interface_frequencies_hz(&self) -> Vec<f64> {
-        self.fixed_eigenvalues.iter().map(|&l| lambda_to_hz(l)).collect()
+        self.fixed_eigenvalues
+            .iter()
+            .map(|&l| lambda_to_hz(l))
+            .collect()
     }
 
     /// Index of each kept fixed-interface mode in the original reduction.
@@ -687,7 +727,10 @@ impl ReducedBody {
 
     /// Orthonormal frequencies (Hz), rigid ones ≈ 0.
     pub fn orthonormal_frequencies_hz(&self) -> Vec<f64> {
-        self.ortho_eigenvalues.iter().map(|&l| lambda_to_hz(l)).collect()
+        self.ortho_eigenvalues
+            .iter()
+            .map(|&l| lambda_to_hz(l))
+            .collect()
     }
 
     /// The orthonormalised basis X (n_r × n_r): q = X ξ, XᵀM_rX = I, XᵀK_rX = diag λ.
@@ -707,7 +750,9 @@ impl ReducedBody {
 
     /// The body with another damping model (validated).
     pub fn with_damping(&self, damping: Damping) -> Result<Self, BodyError> {
-        damping.validate().map_err(|e| BodyError::Invalid(e.to_string()))?;
+        damping
+            .validate()
+            .map_err(|e| BodyError::Invalid(e.to_string()))?;
         let mut b = self.clone();
         b.damping = damping;
         Ok(b)
@@ -721,7 +766,8 @@ impl ReducedBody {
     /// Modal damping coefficients c_j = 2ζ_jω_j (1/s) of the orthonormal modes (Rayleigh:
     /// α + βλ_j, rigid modes included).
     pub fn modal_damping_coefficients(&self) -> Vec<f64> {
-        self.damping.coefficients(&self.ortho_eigenvalues, self.n_rigid)
+        self.damping
+            .coefficients(&self.ortho_eigenvalues, self.n_rigid)
     }
 
     /// Structural loss factor η (frequency domain, K → K(1 + iη)), if that is the model.
@@ -842,7 +888,11 @@ impl ReducedBody {
                 self.n_coordinates()
             )));
         }
-        let f = if c < self.n_boundary() { 1.0 } else { s.modal_scale };
+        let f = if c < self.n_boundary() {
+            1.0
+        } else {
+            s.modal_scale
+        };
         let col = s.data.col(s.columns[c]);
         Ok(col.iter().map(|v| v * f).collect())
     }
@@ -851,16 +901,22 @@ impl ReducedBody {
     pub fn cb_shapes(&self) -> Result<Mat<f64>, BodyError> {
         let s = self.shapes.as_ref().ok_or(BodyError::NoShapes)?;
         let nb = self.n_boundary();
-        Ok(Mat::<f64>::from_fn(s.data.nrows(), self.n_coordinates(), |i, c| {
-            let f = if c < nb { 1.0 } else { s.modal_scale };
-            s.data[(i, s.columns[c])] * f
-        }))
+        Ok(Mat::<f64>::from_fn(
+            s.data.nrows(),
+            self.n_coordinates(),
+            |i, c| {
+                let f = if c < nb { 1.0 } else { s.modal_scale };
+                s.data[(i, s.columns[c])] * f
+            },
+        ))
     }
 
     /// Displacement fields of the orthonormal modes `modes` (3·n_nodes × len, 1/√kg).
     pub fn orthonormal_shapes(&self, modes: &[usize]) -> Result<Mat<f64>, BodyError> {
         let n = self.cb_shapes()?;
-        let x = Mat::<f64>::from_fn(self.n_coordinates(), modes.len(), |i, j| self.ortho_basis[(i, modes[j])]);
+        let x = Mat::<f64>::from_fn(self.n_coordinates(), modes.len(), |i, j| {
+            self.ortho_basis[(i, modes[j])]
+        });
         Ok(&n * &x)
     }
 
@@ -871,7 +927,9 @@ impl ReducedBody {
     /// ×(E'/E)/(ρ'/ρ). No re-solve: O(n_r²), the node-level shapes are shared (Arc).
     pub fn with_material(&self, youngs_modulus: f64, density: f64) -> Result<Self, BodyError> {
         let mat = self.material.ok_or_else(|| {
-            BodyError::Invalid("the body's material is unknown (e.g. from a matrix bundle): cannot rescale".into())
+            BodyError::Invalid(
+                "the body's material is unknown (e.g. from a matrix bundle): cannot rescale".into(),
+            )
         })?;
         let new = Material::new(youngs_modulus, mat.poisson_ratio, density)
             .map_err(|e| BodyError::Invalid(e.to_string()))?;
@@ -892,7 +950,8 @@ impl ReducedBody {
         b.fixed_eigenvalues = self.fixed_eigenvalues.iter().map(|l| l * e / r).collect();
         b.ortho_eigenvalues = self.ortho_eigenvalues.iter().map(|l| l * e / r).collect();
         // X' = S⁻¹ X / √r with S = blockdiag(I, I/√r).
-        b.ortho_basis = Mat::<f64>::from_fn(nr, nr, |i, j| self.ortho_basis[(i, j)] / (f(i) * r.sqrt()));
+        b.ortho_basis =
+            Mat::<f64>::from_fn(nr, nr, |i, j| self.ortho_basis[(i, j)] / (f(i) * r.sqrt()));
         b.mass.mass_kg *= r;
         for row in b.mass.inertia_about_com.iter_mut() {
             for v in row.iter_mut() {
@@ -921,12 +980,20 @@ impl ReducedBody {
         let nb = self.n_boundary();
         let keep_modes: Vec<usize> = (0..nq).filter(|j| !drop.contains(j)).collect();
         let keep: Vec<usize> = (0..nb).chain(keep_modes.iter().map(|j| nb + j)).collect();
-        let sl = |a: &Mat<f64>| Mat::<f64>::from_fn(keep.len(), keep.len(), |i, j| a[(keep[i], keep[j])]);
+        let sl = |a: &Mat<f64>| {
+            Mat::<f64>::from_fn(keep.len(), keep.len(), |i, j| a[(keep[i], keep[j])])
+        };
         let mut b = self.clone();
         b.k_r = sl(&self.k_r);
         b.m_r = sl(&self.m_r);
-        b.fixed_eigenvalues = keep_modes.iter().map(|&j| self.fixed_eigenvalues[j]).collect();
-        b.fixed_mode_index = keep_modes.iter().map(|&j| self.fixed_mode_index[j]).collect();
+        b.fixed_eigenvalues = keep_modes
+            .iter()
+            .map(|&j| self.fixed_eigenvalues[j])
+            .collect();
+        b.fixed_mode_index = keep_modes
+            .iter()
+            .map(|&j| self.fixed_mode_index[j])
+            .collect();
         b.moments = self.moments.as_ref().map(|m| m.select(&keep));
         b.invariants = OnceLock::new();
         if let Some(sh) = &mut b.shapes {
@@ -956,14 +1023,17 @@ impl ReducedBody {
 
 /// All eigenpairs of K x = λ M x (dense, M symmetric positive definite) by Cholesky
 /// reduction: ascending λ, M-orthonormal X.
-pub fn dense_generalized_eigen(k: MatRef<'_, f64>, m: MatRef<'_, f64>) -> Result<(Vec<f64>, Mat<f64>), BodyError> {
+pub fn dense_generalized_eigen(
+    k: MatRef<'_, f64>,
+    m: MatRef<'_, f64>,
+) -> Result<(Vec<f64>, Mat<f64>), BodyError> {
     let n = k.nrows();
     if n == 0 {
         return Ok((Vec::new(), Mat::zeros(0, 0)));
     }
-    let llt = m
-        .llt(Side::Lower)
-        .map_err(|e| BodyError::Dense(format!("reduced mass matrix not positive definite: {e:?}")))?;
+    let llt = m.llt(Side::Lower).map_err(|e| {
+        BodyError::Dense(format!("reduced mass matrix not positive definite: {e:?}"))
+    })?;
     let l = llt.L().to_owned();
     let mut c = k.to_owned();
     l.solve_lower_triangular_in_place(c.as_mut());

@@ -101,7 +101,13 @@ pub struct DenseCb {
     pub guyan: Mat<f64>,
 }
 
-pub fn dense_cb(k: &Mat<f64>, m: &Mat<f64>, nodes: &[[f64; 3]], itfs: &[InterfaceInfo], max_hz: f64) -> DenseCb {
+pub fn dense_cb(
+    k: &Mat<f64>,
+    m: &Mat<f64>,
+    nodes: &[[f64; 3]],
+    itfs: &[InterfaceInfo],
+    max_hz: f64,
+) -> DenseCb {
     let n = k.nrows();
     let (cu, cb) = constraints(nodes, itfs);
     let nc = cu.nrows();
@@ -134,7 +140,10 @@ pub fn dense_cb(k: &Mat<f64>, m: &Mat<f64>, nodes: &[[f64; 3]], itfs: &[Interfac
     let evd = c.self_adjoint_eigen(Side::Lower).unwrap();
     let lam_c = (2.0 * std::f64::consts::PI * max_hz).powi(2);
     // Descending μ = ascending λ.
-    let keep: Vec<usize> = (0..nz).rev().filter(|&i| 1.0 / evd.S()[i] < lam_c).collect();
+    let keep: Vec<usize> = (0..nz)
+        .rev()
+        .filter(|&i| 1.0 / evd.S()[i] < lam_c)
+        .collect();
     let mut y = evd.U().to_owned();
     l.transpose().solve_upper_triangular_in_place(y.as_mut());
     // y is K-orthonormal (yᵀKy = 1); M-normalise: yᵀMy = μ.
@@ -160,7 +169,8 @@ pub fn dense_cb(k: &Mat<f64>, m: &Mat<f64>, nodes: &[[f64; 3]], itfs: &[Interfac
     let ca = sym(&ca);
     let e2 = ca.self_adjoint_eigen(Side::Lower).unwrap();
     let mut cvec = e2.U().to_owned();
-    lb.transpose().solve_upper_triangular_in_place(cvec.as_mut());
+    lb.transpose()
+        .solve_upper_triangular_in_place(cvec.as_mut());
     let nq = nk;
     let refined: Vec<f64> = (0..nq).map(|i| e2.S()[i]).collect();
     let phi = &z * (&w * &cvec);
@@ -191,7 +201,12 @@ pub fn dense_cb(k: &Mat<f64>, m: &Mat<f64>, nodes: &[[f64; 3]], itfs: &[Interfac
         k_r[(nb + j, nb + j)] = l;
         m_r[(nb + j, nb + j)] = 1.0;
     }
-    DenseCb { k_r, m_r, lambda, guyan }
+    DenseCb {
+        k_r,
+        m_r,
+        lambda,
+        guyan,
+    }
 }
 
 /// +1 or −1: the sign of the first entry larger than 1e-3 of the largest magnitude (robust to
@@ -199,15 +214,29 @@ pub fn dense_cb(k: &Mat<f64>, m: &Mat<f64>, nodes: &[[f64; 3]], itfs: &[Interfac
 pub fn sign_of_largest(v: impl Iterator<Item = f64>) -> f64 {
     let v: Vec<f64> = v.collect();
     let big = v.iter().fold(0.0f64, |a, x| a.max(x.abs()));
-    let first = v.iter().copied().find(|x| x.abs() > 1e-3 * big).unwrap_or(0.0);
+    let first = v
+        .iter()
+        .copied()
+        .find(|x| x.abs() > 1e-3 * big)
+        .unwrap_or(0.0);
     if first < 0.0 { -1.0 } else { 1.0 }
 }
 
 /// The body's M_r, K_r with each modal coordinate's sign normalised like [`dense_cb`].
-pub fn sign_normalised(k_r: faer::MatRef<'_, f64>, m_r: faer::MatRef<'_, f64>, nb: usize) -> (Mat<f64>, Mat<f64>) {
+pub fn sign_normalised(
+    k_r: faer::MatRef<'_, f64>,
+    m_r: faer::MatRef<'_, f64>,
+    nb: usize,
+) -> (Mat<f64>, Mat<f64>) {
     let nr = k_r.nrows();
     let s: Vec<f64> = (0..nr)
-        .map(|j| if j < nb { 1.0 } else { sign_of_largest((0..nb).map(|i| m_r[(i, j)])) })
+        .map(|j| {
+            if j < nb {
+                1.0
+            } else {
+                sign_of_largest((0..nb).map(|i| m_r[(i, j)]))
+            }
+        })
         .collect();
     (
         Mat::<f64>::from_fn(nr, nr, |i, j| s[i] * s[j] * k_r[(i, j)]),
@@ -219,7 +248,9 @@ pub fn sign_normalised(k_r: faer::MatRef<'_, f64>, m_r: faer::MatRef<'_, f64>, n
 /// difference for matrices mixing m, rad and modal coordinates).
 pub fn scaled_diff(a: &Mat<f64>, b: &Mat<f64>) -> f64 {
     assert_eq!((a.nrows(), a.ncols()), (b.nrows(), b.ncols()));
-    let d: Vec<f64> = (0..b.nrows()).map(|i| b[(i, i)].abs().max(1e-300)).collect();
+    let d: Vec<f64> = (0..b.nrows())
+        .map(|i| b[(i, i)].abs().max(1e-300))
+        .collect();
     let mut worst = 0.0f64;
     for i in 0..a.nrows() {
         for j in 0..a.ncols() {
@@ -231,7 +262,9 @@ pub fn scaled_diff(a: &Mat<f64>, b: &Mat<f64>) -> f64 {
 
 /// Where [`scaled_diff`] is largest: (i, j, a_ij, b_ij).
 pub fn worst_entry(a: &Mat<f64>, b: &Mat<f64>) -> (usize, usize, f64, f64) {
-    let d: Vec<f64> = (0..b.nrows()).map(|i| b[(i, i)].abs().max(1e-300)).collect();
+    let d: Vec<f64> = (0..b.nrows())
+        .map(|i| b[(i, i)].abs().max(1e-300))
+        .collect();
     let mut best = (0, 0, 0.0, 0.0, -1.0);
     for i in 0..a.nrows() {
         for j in 0..a.ncols() {
