@@ -31,10 +31,23 @@ fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
     (names, cols)
 }
 
+/// Reduction caches live in cargo's persistent test folder (a clean clone reduces once).
+fn cache_dir() -> PathBuf {
+    Path::new(env!("CARGO_TARGET_TMPDIR")).join("mbs-model-cache")
+}
+
 fn run(name: &str) -> (tempfile::TempDir, serde_json::Value) {
     let dir = tempfile::tempdir().unwrap();
-    let s = modalflex::mbs::run::run_file(&examples().join(format!("{name}.toml")), dir.path())
-        .unwrap();
+    let mut src = modalflex::mbs::model::FileFlexSource {
+        cache_dir: Some(cache_dir()),
+        ..Default::default()
+    };
+    let s = modalflex::mbs::run::run_file_with(
+        &examples().join(format!("{name}.toml")),
+        dir.path(),
+        &mut src,
+    )
+    .unwrap();
     let again: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("summary.json")).unwrap())
             .unwrap();
@@ -127,9 +140,14 @@ fn pendulum_model_period_within_0_1_percent() {
 /// u_k, v_k, ψ_k (wobbling mass k relative to its bone: x, y, rotation)], small motions about
 /// the straight finger along x.
 fn finger_reference(freqs: &[f64]) -> Vec<C> {
-    let len = [0.045, 0.028, 0.020];
-    let xj = [0.0, 0.045, 0.073];
-    let (rb, ro, rhob, rhow) = (0.004f64, 0.009f64, 1900.0, 1050.0);
+    let len = [0.035, 0.025, 0.025];
+    let xj = [0.0, 0.035, 0.060];
+    let (rbs, ros, rhob, rhow) = (
+        [0.005f64, 0.004, 0.004],
+        [0.010f64, 0.009, 0.009],
+        1900.0,
+        1050.0,
+    );
     let (kj, cj) = ([0.5, 0.2, 0.2], [0.002, 0.001, 0.001]);
     let (kt, ct, kr, cr) = (2000.0, 2.0, 0.5, 0.0005);
     let n = 12;
@@ -138,7 +156,7 @@ fn finger_reference(freqs: &[f64]) -> Vec<C> {
     let mut c = DMatrix::<f64>::zeros(n, n);
     let mut ydrive = DVector::<f64>::zeros(n);
     for b in 0..3 {
-        let l = len[b];
+        let (l, rb, ro) = (len[b], rbs[b], ros[b]);
         let cx = xj[b] + l / 2.0;
         let mb = rhob * PI * rb * rb * l;
         let jb = mb * (3.0 * rb * rb + l * l) / 12.0;
@@ -302,4 +320,143 @@ fn no_convergence_reports_the_residual() {
         "{e}"
     );
     assert!(!dir.path().join("summary.json").exists());
+}
+
+/// The reduced body a model's flexible body spec resolves to (read from the shared cache).
+fn reduced(model: &str, body: &str) -> modalflex::modal::reduced::ReducedBody {
+    let m = modalflex::mbs::model::read_model(&examples().join(format!("{model}.toml"))).unwrap();
+    let b = m.bodies.iter().find(|b| b.name == body).unwrap();
+    let mut spec = b.reduction.clone().unwrap();
+    spec.resolve_paths(&examples());
+    let key = spec.key().unwrap();
+    let path = cache_dir().join(format!("{}.mfb", &key[..16]));
+    modalflex::modal::mfb::read(&path, &Default::default()).unwrap()
+}
+
+fn cb_z(
+    k: &faer::MatRef<'_, f64>,
+    m: &faer::MatRef<'_, f64>,
+    c: &faer::Mat<f64>,
+    w: f64,
+    i: usize,
+    j: usize,
+) -> C {
+    C::new(k[(i, j)] - w * w * m[(i, j)], w * c[(i, j)])
+}
+
+#[test]
+fn clamped_tube_model_equals_cb_superelement() {
+    let (dir, s) = run("clamped-tube");
+    let rb = reduced("clamped-tube", "tube");
+    assert_eq!(s["modal_coordinates"], rb.n_coordinates() - 6);
+    let (_, cols) = read_csv(&dir.path().join("frf.csv"));
+    let (k, m, c) = (rb.stiffness_matrix(), rb.mass_matrix(), rb.damping_matrix());
+    let n = k.nrows();
+    let d = 6 * rb.interface_index("dummy").unwrap();
+    for i in (0..cols[0].len()).step_by(7) {
+        let w = 2.0 * PI * cols[0][i];
+        // Bone DOFs 0..6 clamped; unit force on the dummy's x.
+        let z = DMatrix::<C>::from_fn(n - 6, n - 6, |a, b| cb_z(&k, &m, &c, w, a + 6, b + 6));
+        let rhs = DVector::<C>::from_fn(n - 6, |a, _| {
+            C::new(if a + 6 == d { 1.0 } else { 0.0 }, 0.0)
+        });
+        let x = z.lu().solve(&rhs).unwrap();
+        let zref = C::new(1.0, 0.0) / (C::new(0.0, w) * x[d - 6]);
+        let got = C::new(cols[1][i], cols[2][i]);
+        assert!(
+            (got - zref).norm() <= 1e-8 * zref.norm(),
+            "{} Hz: {got} vs {zref}",
+            cols[0][i]
+        );
+    }
+}
+
+#[test]
+fn finger_flexible_model_equals_cb_assembly_in_joint_angles() {
+    let (dir, s) = run("finger-flexible");
+    assert_eq!(s["bodies"], 6);
+    let (_, cols) = read_csv(&dir.path().join("frf.csv"));
+    let names = ["proximal", "middle", "distal"];
+    let rbs: Vec<_> = names
+        .iter()
+        .map(|n| reduced("finger-flexible", &format!("{n}_wm")))
+        .collect();
+    let len = [0.035, 0.025, 0.025];
+    let xj = [0.0, 0.035, 0.060];
+    let rbone = [0.005f64, 0.004, 0.004];
+    let (kj, cj) = ([0.5, 0.2, 0.2], [0.002, 0.001, 0.001]);
+    let kb = [2000.0, 2000.0, 2000.0, 0.5, 0.5, 0.5];
+    let cbv = [2.0, 2.0, 2.0, 0.0005, 0.0005, 0.0005];
+    let offs: Vec<usize> = {
+        let mut o = vec![3];
+        for r in &rbs[..2] {
+            o.push(o[o.len() - 1] + r.n_coordinates());
+        }
+        o
+    };
+    let n = offs[2] + rbs[2].n_coordinates();
+    let mut mm = DMatrix::<f64>::zeros(n, n);
+    let mut kk = DMatrix::<f64>::zeros(n, n);
+    let mut cc = DMatrix::<f64>::zeros(n, n);
+    let mut ydrive = DVector::<f64>::zeros(n);
+    for b in 0..3 {
+        let l = len[b];
+        let cx = xj[b] + l / 2.0;
+        let mb = 1900.0 * PI * rbone[b] * rbone[b] * l;
+        let jb = mb * (3.0 * rbone[b] * rbone[b] + l * l) / 12.0;
+        let mut y = DVector::<f64>::zeros(n);
+        let mut th = DVector::<f64>::zeros(n);
+        for j in 0..=b {
+            y[j] = cx - xj[j];
+            th[j] = 1.0;
+        }
+        mm += mb * &y * y.transpose() + jb * &th * th.transpose();
+        kk[(b, b)] += kj[b];
+        cc[(b, b)] += cj[b];
+        if b == 1 {
+            ydrive = y.clone();
+        }
+        // CB body in mesh axes (x = world y, y = world z, z = world x).
+        let rb = &rbs[b];
+        let (k, m, c) = (rb.stiffness_matrix(), rb.mass_matrix(), rb.damping_matrix());
+        let o = offs[b];
+        for i in 0..rb.n_coordinates() {
+            for j in 0..rb.n_coordinates() {
+                kk[(o + i, o + j)] += k[(i, j)];
+                mm[(o + i, o + j)] += m[(i, j)];
+                cc[(o + i, o + j)] += c[(i, j)];
+            }
+        }
+        // Bushing on s = u_bone − (bone motion at its centre in bone = mesh axes): the bone's
+        // world-y displacement is along mesh x, its rotation about world z is about mesh y.
+        let ib = 6 * rb.interface_index("bone").unwrap();
+        for a in 0..6 {
+            let mut t = DVector::<f64>::zeros(n);
+            t[o + ib + a] = 1.0;
+            if a == 0 {
+                t -= &y;
+            }
+            if a == 4 {
+                t -= &th;
+            }
+            kk += kb[a] * &t * t.transpose();
+            cc += cbv[a] * &t * t.transpose();
+        }
+    }
+    for i in (0..cols[0].len()).step_by(10) {
+        let w = 2.0 * PI * cols[0][i];
+        let d = DMatrix::<C>::from_fn(n, n, |a, b| {
+            C::new(kk[(a, b)] - w * w * mm[(a, b)], w * cc[(a, b)])
+        });
+        let rhs = DVector::<C>::from_fn(n, |a, _| C::new(ydrive[a], 0.0));
+        let x = d.lu().solve(&rhs).unwrap();
+        let h: C = (0..n).map(|a| x[a] * ydrive[a]).sum();
+        let zref = C::new(1.0, 0.0) / (C::new(0.0, w) * h);
+        let got = C::new(cols[1][i], cols[2][i]);
+        assert!(
+            (got - zref).norm() <= 1e-8 * zref.norm(),
+            "{} Hz: {got} vs {zref}",
+            cols[0][i]
+        );
+    }
 }

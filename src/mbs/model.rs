@@ -222,7 +222,7 @@ pub struct BodySpec {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reduction: Option<crate::modal::build::ReductionSpec>,
     /// Flexible: cache file of the reduction (relative to the model file; default
-    /// `.modalflex-cache/<body>.mfb` beside the model).
+    /// `.modalflex-cache/<first 16 hex digits of the provenance key>.mfb` beside the model).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cache: Option<String>,
     /// Flexible: modal damping ratio applied to every elastic mode (overrides the file's).
@@ -636,13 +636,17 @@ impl FlexSource for FileFlexSource {
             (None, Some(red)) => {
                 let mut red = red.clone();
                 red.resolve_paths(base_dir);
+                // Default cache file: named by the reduction's provenance key, so bodies and
+                // models with the same reduction share one file.
                 let cache = match &spec.cache {
                     Some(c) => base_dir.join(c),
-                    None => self
-                        .cache_dir
-                        .clone()
-                        .unwrap_or_else(|| base_dir.join(".modalflex-cache"))
-                        .join(format!("{}.mfb", spec.name)),
+                    None => {
+                        let key = red.key().map_err(|e| ferr(e.to_string()))?;
+                        self.cache_dir
+                            .clone()
+                            .unwrap_or_else(|| base_dir.join(".modalflex-cache"))
+                            .join(format!("{}.mfb", &key[..key.len().min(16)]))
+                    }
                 };
                 if let Some(d) = cache.parent() {
                     std::fs::create_dir_all(d).map_err(|source| MbsError::Io {
