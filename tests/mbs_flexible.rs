@@ -14,7 +14,7 @@ use faer::{Mat, c64};
 use modalflex::fe::Material;
 use modalflex::mbs::bodies::{Body, BodyKind};
 use modalflex::mbs::forces::{Bushing, ForceElement, LoadFrame, PointLoad, Signal};
-use modalflex::mbs::frf::{FrfOptions, Probe, frf, frf_dense};
+use modalflex::mbs::frf::{FrfOptions, Probe, frf, frf_dense, frf_hybrid};
 use modalflex::mbs::integrate::{IntegratorOptions, OutputKind, TransientOutput, integrate};
 use modalflex::mbs::joints::Joint;
 use modalflex::mbs::linearise::linearise;
@@ -152,6 +152,11 @@ fn clamped_tube_through_mbs_equals_cb_superelement_and_dense_solve() {
     };
     let fast = frf(&sys, &lin, &opts).unwrap();
     let dense = frf_dense(&sys, &lin, &opts).unwrap();
+    let hyb = frf_hybrid(&sys, &lin, &opts).unwrap();
+    for i in 0..fast.receptance.len() {
+        let e = (hyb.receptance[i] - dense.receptance[i]).norm() / dense.receptance[i].norm();
+        assert!(e < 1e-10, "hybrid vs dense {e}");
+    }
     let cb = cb_alone(&rb, None, &opts.freqs_hz);
     let (mut e_dense, mut e_cb) = (0.0f64, 0.0f64);
     for i in 0..cb.len() {
@@ -239,6 +244,11 @@ fn floating_tube_on_bushing_linearised_at_rest_is_the_cb_superelement() {
     };
     let fast = frf(&sys, &lin, &opts).unwrap();
     let dense = frf_dense(&sys, &lin, &opts).unwrap();
+    let hyb = frf_hybrid(&sys, &lin, &opts).unwrap();
+    for i in 0..fast.receptance.len() {
+        let e = (hyb.receptance[i] - dense.receptance[i]).norm() / dense.receptance[i].norm();
+        assert!(e < 1e-10, "hybrid vs dense {e}");
+    }
     let refr = cb_alone(&rb, Some((kb, cb)), &opts.freqs_hz);
     let (mut e1, mut e2) = (0.0f64, 0.0f64);
     for i in 0..refr.len() {

@@ -135,6 +135,31 @@ pub(crate) fn null_space(g: MatRef<'_, f64>) -> Result<Mat<f64>, String> {
     Ok(Mat::from_fn(n, n - rank, |i, j| v[(i, rank + j)]))
 }
 
+/// Null-space basis of `g` (m × n) that is the identity on the columns `g` does not touch: the
+/// SVD runs only on the constrained columns, so unconstrained coordinates stay coordinates
+/// (cheaper, and it keeps the flexible interface coordinates as plain rows of y).
+/// Returns N (n × (n − rank)); the free columns come last, in order.
+pub(crate) fn null_space_structured(g: MatRef<'_, f64>) -> Result<Mat<f64>, String> {
+    let (m, n) = (g.nrows(), g.ncols());
+    let touched: Vec<usize> = (0..n)
+        .filter(|&j| (0..m).any(|i| g[(i, j)] != 0.0))
+        .collect();
+    let free: Vec<usize> = (0..n).filter(|j| !touched.contains(j)).collect();
+    let gc = Mat::from_fn(m, touched.len(), |i, j| g[(i, touched[j])]);
+    let nc = null_space(gc.as_ref())?;
+    let k = nc.ncols();
+    let mut out = Mat::zeros(n, k + free.len());
+    for (r, &t) in touched.iter().enumerate() {
+        for c in 0..k {
+            out[(t, c)] = nc[(r, c)];
+        }
+    }
+    for (c, &f) in free.iter().enumerate() {
+        out[(f, k + c)] = 1.0;
+    }
+    Ok(out)
+}
+
 /// Copies a nalgebra 3×3 into rows/cols of a faer matrix with a scale.
 pub(crate) fn add_block3(
     m: &mut Mat<f64>,

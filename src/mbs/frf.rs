@@ -167,7 +167,48 @@ fn check(opts: &FrfOptions) -> Result<()> {
     Ok(())
 }
 
-/// Condensed frequency response (the production path).
+/// Per-body data of the condensed solve, prepared once per sweep.
+struct BodyCond<'a> {
+    phi: &'a Mat<f64>,
+    lambda: &'a [f64],
+    zeta: &'a [f64],
+    loss: f64,
+    xi_off: usize,
+    /// Products Φ_ik Φ_jk for the pairs i ≥ j, pair-major (n_pairs × n_modes).
+    pairs: Vec<f64>,
+    pair_idx: Vec<(usize, usize)>,
+    /// y index of each interface coordinate when it is a plain coordinate of y.
+    rows: Option<Vec<usize>>,
+    /// Interface rows of N (n_w × n_y).
+    b: Mat<f64>,
+}
+
+impl BodyCond<'_> {
+    /// Interface receptance H = Φ diag(g) Φᵀ from g = 1/d (real and imaginary parts).
+    fn receptance(&self, gre: &[f64], gim: &[f64]) -> Mat<c64> {
+        let nw = self.phi.nrows();
+        let ne = gre.len();
+        let mut h = Mat::<c64>::zeros(nw, nw);
+        for (p, &(i, j)) in self.pair_idx.iter().enumerate() {
+            let row = &self.pairs[p * ne..(p + 1) * ne];
+            let (mut re, mut im) = (0.0, 0.0);
+            for k in 0..ne {
+                re += row[k] * gre[k];
+                im += row[k] * gim[k];
+            }
+            h[(i, j)] = c64::new(re, im);
+            h[(j, i)] = c64::new(re, im);
+        }
+        h
+    }
+}
+
+/// Condensed frequency response (the production path). Per frequency and flexible body: the
+/// interface receptance H = Φ diag(1/d_j) Φᵀ (O(n_w²·n_modes), from precomputed pair products),
+/// its inverse, the interface dynamic stiffness D_bb = H⁻¹ (n_w³), added to the dynamic
+/// stiffness on the independent coordinates y, then one LU of the small system. Where H is
+/// numerically singular (at a fixed-interface resonance of an undamped body) that frequency is
+/// solved in the hybrid form of `solve.rs` instead, which needs no inverse of H.
 pub fn frf(sys: &System, lin: &LinearModel, opts: &FrfOptions) -> Result<FrfResult> {
     check(opts)?;
     let din = opts.input.direction.normalize();
@@ -186,39 +227,127 @@ pub fn frf(sys: &System, lin: &LinearModel, opts: &FrfOptions) -> Result<FrfResu
     let cy: Vec<f64> = (0..ny)
         .map(|j| (0..sys.n_x).map(|i| null[(i, j)] * lout[i]).sum())
         .collect();
-    let mut couples = Vec::new();
+    let xi_loaded = bxi.iter().any(|v| *v != 0.0);
+    let mut bodies = Vec::new();
     let mut r0 = 0;
     for f in &lin.flex {
-        let nw = f.phi.nrows();
-        couples.push(Mat::from_fn(nw, ny, |i, j| lin.en[(r0 + i, j)]));
+        let (nw, ne) = (f.phi.nrows(), f.phi.ncols());
+        let b = Mat::from_fn(nw, ny, |i, j| lin.en[(r0 + i, j)]);
         r0 += nw;
+        // Plain rows: each interface row of N is a unit vector.
+        let rows: Option<Vec<usize>> = (0..nw)
+            .map(|i| {
+                let nz: Vec<usize> = (0..ny).filter(|&j| b[(i, j)] != 0.0).collect();
+                (nz.len() == 1 && b[(i, nz[0])] == 1.0).then(|| nz[0])
+            })
+            .collect();
+        let mut pair_idx = Vec::new();
+        let mut pairs = Vec::new();
+        for i in 0..nw {
+            for j in 0..=i {
+                pair_idx.push((i, j));
+                pairs.extend((0..ne).map(|k| f.phi[(i, k)] * f.phi[(j, k)]));
+            }
+        }
+        bodies.push(BodyCond {
+            phi: &f.phi,
+            lambda: &f.lambda,
+            zeta: &f.zeta,
+            loss: f.loss,
+            xi_off: f.xi_off,
+            pairs,
+            pair_idx,
+            rows,
+            b,
+        });
     }
-    let by_c: Vec<c64> = by.iter().map(|v| c64::new(*v, 0.0)).collect();
-    let bxi_c: Vec<c64> = bxi.iter().map(|v| c64::new(*v, 0.0)).collect();
     let values: Vec<Result<c64>> = opts
         .freqs_hz
         .par_iter()
         .map(|&fhz| {
             let w = 2.0 * PI * fhz;
-            let a = Mat::from_fn(ny, ny, |i, j| {
-                c64::new(lin.k_red[(i, j)] - w * w * lin.m_red[(i, j)], w * lin.c_red[(i, j)])
-            });
-            let blocks: Vec<FlexBlock<'_, c64>> = lin
-                .flex
-                .iter()
-                .zip(&couples)
-                .map(|(f, b)| FlexBlock {
-                    phi: &f.phi,
-                    d: modal_diagonal(&f.lambda, &f.zeta, f.loss, w),
-                    couple: Coupling::Dense(b.clone()),
-                    xi_off: f.xi_off,
-                })
-                .collect();
-            let (y, _) = solve_hybrid(&a, &blocks, &by_c, &bxi_c, None).ok_or_else(|| {
+            let singular = || {
                 MbsError::Numerical(format!(
                     "the dynamic stiffness is singular at {fhz} Hz (an undamped resonance, or an unrestrained motion)"
                 ))
-            })?;
+            };
+            let mut s = Mat::from_fn(ny, ny, |i, j| {
+                c64::new(lin.k_red[(i, j)] - w * w * lin.m_red[(i, j)], w * lin.c_red[(i, j)])
+            });
+            let mut rhs = Mat::from_fn(ny, 1, |i, _| c64::new(by[i], 0.0));
+            let mut hybrid = false;
+            for bc in &bodies {
+                let d = modal_diagonal(bc.lambda, bc.zeta, bc.loss, w);
+                let (gre, gim): (Vec<f64>, Vec<f64>) = d
+                    .iter()
+                    .map(|v| {
+                        let g = c64::new(1.0, 0.0) / v;
+                        (g.re, g.im)
+                    })
+                    .unzip();
+                let h = bc.receptance(&gre, &gim);
+                let nw = h.nrows();
+                let Some(lu) = super::dense::lu(h) else {
+                    hybrid = true;
+                    break;
+                };
+                let mut dbb = Mat::<c64>::identity(nw, nw);
+                lu.solve_in_place(dbb.as_mut());
+                // Load on the body's modal coordinates: F = D_bb Φ D⁻¹ b_ξ enters y as Bᵀ F.
+                let extra: Option<Vec<c64>> = xi_loaded.then(|| {
+                    let g: Vec<c64> = (0..nw)
+                        .map(|i| {
+                            (0..bc.phi.ncols())
+                                .map(|k| c64::new(bc.phi[(i, k)] * bxi[bc.xi_off + k], 0.0) / d[k])
+                                .sum()
+                        })
+                        .collect();
+                    (0..nw).map(|i| (0..nw).map(|j| dbb[(i, j)] * g[j]).sum()).collect()
+                });
+                match &bc.rows {
+                    Some(rows) => {
+                        for i in 0..nw {
+                            for j in 0..nw {
+                                s[(rows[i], rows[j])] += dbb[(i, j)];
+                            }
+                            if let Some(e) = &extra {
+                                rhs[(rows[i], 0)] += e[i];
+                            }
+                        }
+                    }
+                    None => {
+                        let bcx = Mat::from_fn(nw, ny, |i, j| c64::new(bc.b[(i, j)], 0.0));
+                        let t = &dbb * &bcx;
+                        s += bcx.transpose() * &t;
+                        if let Some(e) = &extra {
+                            for j in 0..ny {
+                                rhs[(j, 0)] += (0..nw).map(|i| e[i] * bc.b[(i, j)]).sum::<c64>();
+                            }
+                        }
+                    }
+                }
+            }
+            let y: Vec<c64> = if hybrid {
+                let a = Mat::from_fn(ny, ny, |i, j| {
+                    c64::new(lin.k_red[(i, j)] - w * w * lin.m_red[(i, j)], w * lin.c_red[(i, j)])
+                });
+                let blocks: Vec<FlexBlock<'_, c64>> = bodies
+                    .iter()
+                    .map(|bc| FlexBlock {
+                        phi: bc.phi,
+                        d: modal_diagonal(bc.lambda, bc.zeta, bc.loss, w),
+                        couple: Coupling::Dense(bc.b.clone()),
+                        xi_off: bc.xi_off,
+                    })
+                    .collect();
+                let by_c: Vec<c64> = by.iter().map(|v| c64::new(*v, 0.0)).collect();
+                let bxi_c: Vec<c64> = bxi.iter().map(|v| c64::new(*v, 0.0)).collect();
+                solve_hybrid(&a, &blocks, &by_c, &bxi_c, None).ok_or_else(singular)?.0
+            } else {
+                let lu = super::dense::lu(s).ok_or_else(singular)?;
+                lu.solve_in_place(rhs.as_mut());
+                (0..ny).map(|i| rhs[(i, 0)]).collect()
+            };
             Ok(y.iter().zip(&cy).map(|(a, b)| a * *b).sum())
         })
         .collect();
@@ -226,6 +355,65 @@ pub fn frf(sys: &System, lin: &LinearModel, opts: &FrfOptions) -> Result<FrfResu
     Ok(FrfResult {
         freqs_hz: opts.freqs_hz.clone(),
         receptance,
+    })
+}
+
+/// The hybrid condensed solve for every frequency (no inverse of the interface receptance);
+/// slower than [`frf`], kept as a second reference in the tests.
+pub fn frf_hybrid(sys: &System, lin: &LinearModel, opts: &FrfOptions) -> Result<FrfResult> {
+    check(opts)?;
+    let din = opts.input.direction.normalize();
+    let dout = opts.output.direction.normalize();
+    let mut bx = lin.marker_functional(sys, opts.input.marker, &din, opts.input.rotational);
+    let lout = lin.marker_functional(sys, opts.output.marker, &dout, opts.output.rotational);
+    let mut bxi = vec![0.0; lin.n_xi];
+    for f in &lin.flex {
+        fold_w_rows(&mut bx, &mut bxi, &f.phi, f.w_off, f.xi_off);
+    }
+    let null = &lin.null;
+    let ny = null.ncols();
+    let by: Vec<c64> = (0..ny)
+        .map(|j| c64::new((0..sys.n_x).map(|i| null[(i, j)] * bx[i]).sum(), 0.0))
+        .collect();
+    let cy: Vec<f64> = (0..ny)
+        .map(|j| (0..sys.n_x).map(|i| null[(i, j)] * lout[i]).sum())
+        .collect();
+    let bxi_c: Vec<c64> = bxi.iter().map(|v| c64::new(*v, 0.0)).collect();
+    let mut couples = Vec::new();
+    let mut r0 = 0;
+    for f in &lin.flex {
+        let nw = f.phi.nrows();
+        couples.push(Mat::from_fn(nw, ny, |i, j| lin.en[(r0 + i, j)]));
+        r0 += nw;
+    }
+    let mut out = Vec::with_capacity(opts.freqs_hz.len());
+    for &fhz in &opts.freqs_hz {
+        let w = 2.0 * PI * fhz;
+        let a = Mat::from_fn(ny, ny, |i, j| {
+            c64::new(
+                lin.k_red[(i, j)] - w * w * lin.m_red[(i, j)],
+                w * lin.c_red[(i, j)],
+            )
+        });
+        let blocks: Vec<FlexBlock<'_, c64>> = lin
+            .flex
+            .iter()
+            .zip(&couples)
+            .map(|(f, b)| FlexBlock {
+                phi: &f.phi,
+                d: modal_diagonal(&f.lambda, &f.zeta, f.loss, w),
+                couple: Coupling::Dense(b.clone()),
+                xi_off: f.xi_off,
+            })
+            .collect();
+        let (y, _) = solve_hybrid(&a, &blocks, &by, &bxi_c, None).ok_or_else(|| {
+            MbsError::Numerical(format!("singular dynamic stiffness at {fhz} Hz"))
+        })?;
+        out.push(y.iter().zip(&cy).map(|(a, b)| a * *b).sum());
+    }
+    Ok(FrfResult {
+        freqs_hz: opts.freqs_hz.clone(),
+        receptance: out,
     })
 }
 

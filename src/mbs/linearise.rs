@@ -83,7 +83,7 @@ pub fn linearise_at(sys: &System, st: &State, lambda: &[f64]) -> Result<LinearMo
     }
     let m = sys.mass_matrix();
     let g = sys.constraint_jacobian(st);
-    let null = super::dense::null_space(g.as_ref()).map_err(MbsError::Numerical)?;
+    let null = super::dense::null_space_structured(g.as_ref()).map_err(MbsError::Numerical)?;
     let nt = null.transpose();
     let k_red = nt * &k * &null;
     let c_red = nt * &c * &null;
