@@ -4,6 +4,7 @@
 //! assembled system (1e-10); a floating tube on a 6D bushing linearised at rest is the CB
 //! superelement with the bushing added on its interface DOFs (FRF and modes); time domain
 //! against frequency domain (stepped sine, swept sine through H1) for this flexible model.
+#![allow(clippy::needless_range_loop)] // index loops over paired reference arrays read clearer
 
 mod cb_common;
 

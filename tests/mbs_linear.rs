@@ -235,6 +235,8 @@ fn each_joint_leaves_exactly_its_free_motions() {
         ("universal", vec![Axis::Rx, Axis::Ry]),
         ("prismatic", vec![Axis::Z]),
         ("spherical", vec![Axis::Rx, Axis::Ry, Axis::Rz]),
+        // The coupling dummy of the finger rig: translations free, rotations locked.
+        ("generic", vec![Axis::X, Axis::Y, Axis::Z]),
     ] {
         let mut b = SystemBuilder::new();
         b.add_body(Body {

@@ -2,6 +2,7 @@
 //! an independent reference: two-dof (closed form, 1e-10), pendulum (elliptic-integral period,
 //! 0.1 %), finger-rigid (a planar Lagrange model in joint angles written here, 1e-8); and the
 //! named errors of bad model files.
+#![allow(clippy::needless_range_loop)] // index loops over paired reference arrays read clearer
 
 use std::f64::consts::PI;
 use std::path::{Path, PathBuf};

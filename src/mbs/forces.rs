@@ -238,6 +238,7 @@ pub struct PointLoad {
 
 /// A force element.
 #[derive(Clone, Debug, PartialEq)]
+#[allow(clippy::large_enum_variant)] // a model holds tens of elements; boxing buys nothing
 pub enum ForceElement {
     /// Translational spring-damper.
     SpringDamper(SpringDamper),

@@ -36,6 +36,9 @@
 //!
 //! Units: SI everywhere (m, kg, s, N, N·m, rad); frequencies in Hz at every user interface.
 
+// `!(x > 0.0)` is used on purpose throughout `mbs`: it also rejects NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod bodies;
 pub mod contact;
 pub(crate) mod dense;

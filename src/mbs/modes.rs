@@ -101,25 +101,13 @@ pub fn modes(sys: &System, lin: &LinearModel) -> Result<SystemModes> {
 fn damped_modes(k: &Mat<f64>, c: &Mat<f64>, m: &Mat<f64>) -> Result<Vec<DampedMode>> {
     let n = k.nrows();
     let a = Mat::from_fn(2 * n, 2 * n, |i, j| match (i < n, j < n) {
-        (true, false) => {
-            if i == j - n {
-                1.0
-            } else {
-                0.0
-            }
-        }
+        (true, false) if i == j - n => 1.0,
         (false, true) => -k[(i - n, j)],
         (false, false) => -c[(i - n, j - n)],
         _ => 0.0,
     });
     let b = Mat::from_fn(2 * n, 2 * n, |i, j| match (i < n, j < n) {
-        (true, true) => {
-            if i == j {
-                1.0
-            } else {
-                0.0
-            }
-        }
+        (true, true) if i == j => 1.0,
         (false, false) => m[(i - n, j - n)],
         _ => 0.0,
     });

@@ -363,7 +363,7 @@ impl SystemBuilder {
                 kinematics::relative(&sys.marker_frame(&st, j.i), &sys.marker_frame(&st, j.j));
             for a in j.locked_axes() {
                 let v = rel.s[a.index()];
-                let tol = if a.is_rotation() { 1e-9 } else { 1e-9 };
+                let tol = 1e-9; // m or rad
                 if v.abs() > tol {
                     let unit = if a.is_rotation() { "rad" } else { "m" };
                     let what = match (j.kind, a) {
