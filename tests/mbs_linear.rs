@@ -253,9 +253,12 @@ fn each_joint_leaves_exactly_its_free_motions() {
         let p = Vector3::new(0.1, 0.0, 0.0);
         let gm = b.add_marker("ground", "j", p, r).unwrap();
         let bm = b.add_marker("b", "j", p, r).unwrap();
-        b.add_joint(Joint::by_kind(kind, "j", gm, bm).unwrap())
-            .unwrap();
-        // Springs on all free axes so that statics and linearisation are regular.
+        let joint = if kind == "generic" {
+            Joint::generic("j", gm, bm, [false, false, false, true, true, true])
+        } else {
+            Joint::by_kind(kind, "j", gm, bm).unwrap()
+        };
+        b.add_joint(joint).unwrap();
         let sys = b.build().unwrap();
         let st = sys.initial_state();
         let lin =
