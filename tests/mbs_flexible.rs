@@ -7,6 +7,7 @@
 #![allow(clippy::needless_range_loop)] // index loops over paired reference arrays read clearer
 
 mod cb_common;
+mod mbs_common;
 
 use std::f64::consts::PI;
 use std::sync::Arc;
@@ -274,34 +275,6 @@ fn floating_tube_on_bushing_linearised_at_rest_is_the_cb_superelement() {
     }
 }
 
-/// Complex amplitude of y at frequency f over the last `periods` whole periods (least squares
-/// on sin/cos with a mean), sampled at times t.
-fn amplitude(t: &[f64], y: &[f64], f: f64, periods: f64) -> c64 {
-    let t_end = t[t.len() - 1];
-    let t0 = t_end - periods / f;
-    let (mut ss, mut cc, mut sc, mut ys, mut yc, mut s1, mut c1, mut y1, mut n) =
-        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    for (ti, yi) in t.iter().zip(y) {
-        if *ti < t0 {
-            continue;
-        }
-        let (s, c) = (2.0 * PI * f * ti).sin_cos();
-        ss += s * s;
-        cc += c * c;
-        sc += s * c;
-        ys += yi * s;
-        yc += yi * c;
-        s1 += s;
-        c1 += c;
-        y1 += yi;
-        n += 1.0;
-    }
-    let a = nalgebra::Matrix3::new(ss, sc, s1, sc, cc, c1, s1, c1, n);
-    let x = a.lu().solve(&nalgebra::Vector3::new(ys, yc, y1)).unwrap();
-    // y = A sin + B cos = Re{(B − iA) e^{iωt}} → complex amplitude B − iA.
-    c64::new(x[1], -x[0])
-}
-
 fn drive(sys: &mut System, signal: Signal) {
     let m = sys.marker("tube.dummy").unwrap();
     sys.forces.push(ForceElement::Load(PointLoad {
@@ -357,7 +330,7 @@ fn flexible_time_domain_matches_frequency_domain() {
             ..Default::default()
         };
         let tr = integrate(&sys, &eq.state, &opts, &outs).unwrap();
-        let x = amplitude(&tr.t, tr.column("x").unwrap(), f, 10.0);
+        let x = mbs_common::amplitude(&tr.t, tr.column("x").unwrap(), f, 10.0);
         // F = 1e-3 sin(ωt) = Re{−i 1e-3 e^{iωt}}.
         let fa = c64::new(0.0, -1e-3);
         let hr = frf(
@@ -404,40 +377,11 @@ fn flexible_time_domain_matches_frequency_domain() {
         ..Default::default()
     };
     let tr = integrate(&sys, &eq.state, &opts, &outs).unwrap();
-    let est = modalflex::biodyn::h1_estimate(
-        tr.column("f").unwrap(),
-        tr.column("a").unwrap(),
-        1.0 / h,
-        // 75 % overlap: Σ w² of the Hann windows is constant in time (every instant of the
-        // sweep weighs the same).
-        &modalflex::biodyn::WelchOptions {
-            segment_len: 16384,
-            overlap: 0.75,
-        },
-        Some((50.0, 350.0)),
-    )
-    .unwrap();
-    let am = est.apparent_mass;
-    let hr = frf(
-        &sys,
-        &lin,
-        &FrfOptions {
-            input: probe(&sys),
-            output: probe(&sys),
-            freqs_hz: am.freqs_hz().to_vec(),
-        },
-    )
-    .unwrap();
-    let amref = hr.quantity(modalflex::mbs::FrfQuantity::ApparentMass);
-    let mut worst = 0.0f64;
-    for i in 0..am.len() {
-        worst = worst.max((am.values()[i] - amref[i]).norm() / amref[i].norm());
-    }
+    let (worst, bins) =
+        mbs_common::h1_worst(&sys, &lin, &probe(&sys), &tr, 1.0 / h, 16384, (50.0, 350.0));
     eprintln!(
-        "swept sine H1: worst {worst:e} over {} bins 50–350 Hz ({} steps, {:.2} s)",
-        am.len(),
-        tr.steps,
-        tr.wall_s
+        "swept sine H1: worst {worst:e} over {bins} bins 50–350 Hz ({} steps, {:.2} s)",
+        tr.steps, tr.wall_s
     );
     assert!(worst < 0.02, "{worst}");
 }

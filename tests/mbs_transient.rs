@@ -1,6 +1,8 @@
 //! Time integration of rigid models: the pendulum's period against the exact elliptic-integral
 //! period, energy drift over ten large swings, constraint drift; time against frequency domain.
 
+mod mbs_common;
+
 use std::f64::consts::PI;
 
 use modalflex::mbs::bodies::{Body, BodyKind, MassProperties};
@@ -155,24 +157,6 @@ fn pendulum_large_swing_energy_and_constraint_drift() {
     assert!(tr.max_constraint_violation < 1e-10);
 }
 
-/// Complex amplitude at frequency f over the last `periods` periods (least squares).
-fn amplitude(t: &[f64], y: &[f64], f: f64, periods: f64) -> faer::c64 {
-    let t0 = t[t.len() - 1] - periods / f;
-    let mut a = nalgebra::Matrix3::<f64>::zeros();
-    let mut b = nalgebra::Vector3::<f64>::zeros();
-    for (ti, yi) in t.iter().zip(y) {
-        if *ti < t0 {
-            continue;
-        }
-        let (s, c) = (2.0 * PI * f * ti).sin_cos();
-        let r = nalgebra::Vector3::new(s, c, 1.0);
-        a += r * r.transpose();
-        b += r * *yi;
-    }
-    let x = a.lu().solve(&b).unwrap();
-    faer::c64::new(x[1], -x[0])
-}
-
 fn finger_with_signal(
     sig: modalflex::mbs::model::SignalSpec,
 ) -> (modalflex::mbs::model::ModelFile, System) {
@@ -239,7 +223,8 @@ fn rigid_time_domain_matches_frequency_domain() {
             ..Default::default()
         };
         let tr = integrate(&sys, &eq.state, &opts, &outs).unwrap();
-        let x = amplitude(&tr.t, tr.column("y").unwrap(), f, 10.0) / faer::c64::new(0.0, -1e-3);
+        let x = mbs_common::amplitude(&tr.t, tr.column("y").unwrap(), f, 10.0)
+            / faer::c64::new(0.0, -1e-3);
         let h = frf(
             &base,
             &lin,
@@ -276,37 +261,11 @@ fn rigid_time_domain_matches_frequency_domain() {
         ..Default::default()
     };
     let tr = integrate(&sys, &eq.state, &opts, &outs).unwrap();
-    let est = modalflex::biodyn::h1_estimate(
-        tr.column("f").unwrap(),
-        tr.column("a").unwrap(),
-        1.0 / h,
-        &modalflex::biodyn::WelchOptions {
-            segment_len: 8192,
-            overlap: 0.75,
-        },
-        Some((30.0, 250.0)),
-    )
-    .unwrap();
-    let am = est.apparent_mass;
-    let r = frf(
-        &base,
-        &lin,
-        &FrfOptions {
-            input: probe.clone(),
-            output: probe,
-            freqs_hz: am.freqs_hz().to_vec(),
-        },
-    )
-    .unwrap();
-    let amref = r.quantity(modalflex::mbs::FrfQuantity::ApparentMass);
-    let worst = (0..am.len())
-        .map(|i| (am.values()[i] - amref[i]).norm() / amref[i].norm())
-        .fold(0.0, f64::max);
+    let (worst, bins) =
+        mbs_common::h1_worst(&base, &lin, &probe, &tr, 1.0 / h, 8192, (30.0, 250.0));
     eprintln!(
-        "rigid swept sine H1: worst {worst:e} over {} bins 30–250 Hz ({} steps, {:.2} s)",
-        am.len(),
-        tr.steps,
-        tr.wall_s
+        "rigid swept sine H1: worst {worst:e} over {bins} bins 30–250 Hz ({} steps, {:.2} s)",
+        tr.steps, tr.wall_s
     );
     assert!(worst < 0.02, "{worst}");
 }

@@ -210,23 +210,8 @@ impl BodyCond<'_> {
 /// numerically singular (at a fixed-interface resonance of an undamped body) that frequency is
 /// solved in the hybrid form of `solve.rs` instead, which needs no inverse of H.
 pub fn frf(sys: &System, lin: &LinearModel, opts: &FrfOptions) -> Result<FrfResult> {
-    check(opts)?;
-    let din = opts.input.direction.normalize();
-    let dout = opts.output.direction.normalize();
-    let mut bx = lin.marker_functional(sys, opts.input.marker, &din, opts.input.rotational);
-    let lout = lin.marker_functional(sys, opts.output.marker, &dout, opts.output.rotational);
-    let mut bxi = vec![0.0; lin.n_xi];
-    for f in &lin.flex {
-        fold_w_rows(&mut bx, &mut bxi, &f.phi, f.w_off, f.xi_off);
-    }
-    let null = &lin.null;
-    let ny = null.ncols();
-    let by: Vec<f64> = (0..ny)
-        .map(|j| (0..sys.n_x).map(|i| null[(i, j)] * bx[i]).sum())
-        .collect();
-    let cy: Vec<f64> = (0..ny)
-        .map(|j| (0..sys.n_x).map(|i| null[(i, j)] * lout[i]).sum())
-        .collect();
+    let (by, cy, bxi) = projected_probes(sys, lin, opts)?;
+    let ny = lin.null.ncols();
     let xi_loaded = bxi.iter().any(|v| *v != 0.0);
     let mut bodies = Vec::new();
     let mut r0 = 0;
@@ -328,21 +313,8 @@ pub fn frf(sys: &System, lin: &LinearModel, opts: &FrfOptions) -> Result<FrfResu
                 }
             }
             let y: Vec<c64> = if hybrid {
-                let a = Mat::from_fn(ny, ny, |i, j| {
-                    c64::new(lin.k_red[(i, j)] - w * w * lin.m_red[(i, j)], w * lin.c_red[(i, j)])
-                });
-                let blocks: Vec<FlexBlock<'_, c64>> = bodies
-                    .iter()
-                    .map(|bc| FlexBlock {
-                        phi: bc.phi,
-                        d: modal_diagonal(bc.lambda, bc.zeta, bc.loss, w),
-                        couple: Coupling::Dense(bc.b.clone()),
-                        xi_off: bc.xi_off,
-                    })
-                    .collect();
-                let by_c: Vec<c64> = by.iter().map(|v| c64::new(*v, 0.0)).collect();
-                let bxi_c: Vec<c64> = bxi.iter().map(|v| c64::new(*v, 0.0)).collect();
-                solve_hybrid(&a, &blocks, &by_c, &bxi_c, None).ok_or_else(singular)?.0
+                let couples: Vec<&Mat<f64>> = bodies.iter().map(|bc| &bc.b).collect();
+                hybrid_at(lin, &couples, w, &by, &bxi).ok_or_else(singular)?
             } else {
                 let lu = super::dense::lu(s).ok_or_else(singular)?;
                 lu.solve_in_place(rhs.as_mut());
@@ -361,6 +333,36 @@ pub fn frf(sys: &System, lin: &LinearModel, opts: &FrfOptions) -> Result<FrfResu
 /// The hybrid condensed solve for every frequency (no inverse of the interface receptance);
 /// slower than [`frf`], kept as a second reference in the tests.
 pub fn frf_hybrid(sys: &System, lin: &LinearModel, opts: &FrfOptions) -> Result<FrfResult> {
+    let (by, cy, bxi) = projected_probes(sys, lin, opts)?;
+    let ny = lin.null.ncols();
+    let mut couples = Vec::new();
+    let mut r0 = 0;
+    for f in &lin.flex {
+        let nw = f.phi.nrows();
+        couples.push(Mat::from_fn(nw, ny, |i, j| lin.en[(r0 + i, j)]));
+        r0 += nw;
+    }
+    let refs: Vec<&Mat<f64>> = couples.iter().collect();
+    let mut out = Vec::with_capacity(opts.freqs_hz.len());
+    for &fhz in &opts.freqs_hz {
+        let y = hybrid_at(lin, &refs, 2.0 * PI * fhz, &by, &bxi).ok_or_else(|| {
+            MbsError::Numerical(format!("singular dynamic stiffness at {fhz} Hz"))
+        })?;
+        out.push(y.iter().zip(&cy).map(|(a, b)| a * *b).sum());
+    }
+    Ok(FrfResult {
+        freqs_hz: opts.freqs_hz.clone(),
+        receptance: out,
+    })
+}
+
+/// Input functional b_y = Nᵀb_x (interface rows folded into b_ξ), output functional c_y = Nᵀℓ,
+/// and b_ξ.
+fn projected_probes(
+    sys: &System,
+    lin: &LinearModel,
+    opts: &FrfOptions,
+) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>)> {
     check(opts)?;
     let din = opts.input.direction.normalize();
     let dout = opts.output.direction.normalize();
@@ -372,49 +374,43 @@ pub fn frf_hybrid(sys: &System, lin: &LinearModel, opts: &FrfOptions) -> Result<
     }
     let null = &lin.null;
     let ny = null.ncols();
-    let by: Vec<c64> = (0..ny)
-        .map(|j| c64::new((0..sys.n_x).map(|i| null[(i, j)] * bx[i]).sum(), 0.0))
+    let proj = |v: &[f64]| -> Vec<f64> {
+        (0..ny)
+            .map(|j| (0..sys.n_x).map(|i| null[(i, j)] * v[i]).sum())
+            .collect()
+    };
+    Ok((proj(&bx), proj(&lout), bxi))
+}
+
+/// One frequency in the hybrid form (`solve.rs`): y, or `None` if singular.
+fn hybrid_at(
+    lin: &LinearModel,
+    couples: &[&Mat<f64>],
+    w: f64,
+    by: &[f64],
+    bxi: &[f64],
+) -> Option<Vec<c64>> {
+    let ny = lin.null.ncols();
+    let a = Mat::from_fn(ny, ny, |i, j| {
+        c64::new(
+            lin.k_red[(i, j)] - w * w * lin.m_red[(i, j)],
+            w * lin.c_red[(i, j)],
+        )
+    });
+    let blocks: Vec<FlexBlock<'_, c64>> = lin
+        .flex
+        .iter()
+        .zip(couples)
+        .map(|(f, b)| FlexBlock {
+            phi: &f.phi,
+            d: modal_diagonal(&f.lambda, &f.zeta, f.loss, w),
+            couple: Coupling::Dense((*b).clone()),
+            xi_off: f.xi_off,
+        })
         .collect();
-    let cy: Vec<f64> = (0..ny)
-        .map(|j| (0..sys.n_x).map(|i| null[(i, j)] * lout[i]).sum())
-        .collect();
+    let by_c: Vec<c64> = by.iter().map(|v| c64::new(*v, 0.0)).collect();
     let bxi_c: Vec<c64> = bxi.iter().map(|v| c64::new(*v, 0.0)).collect();
-    let mut couples = Vec::new();
-    let mut r0 = 0;
-    for f in &lin.flex {
-        let nw = f.phi.nrows();
-        couples.push(Mat::from_fn(nw, ny, |i, j| lin.en[(r0 + i, j)]));
-        r0 += nw;
-    }
-    let mut out = Vec::with_capacity(opts.freqs_hz.len());
-    for &fhz in &opts.freqs_hz {
-        let w = 2.0 * PI * fhz;
-        let a = Mat::from_fn(ny, ny, |i, j| {
-            c64::new(
-                lin.k_red[(i, j)] - w * w * lin.m_red[(i, j)],
-                w * lin.c_red[(i, j)],
-            )
-        });
-        let blocks: Vec<FlexBlock<'_, c64>> = lin
-            .flex
-            .iter()
-            .zip(&couples)
-            .map(|(f, b)| FlexBlock {
-                phi: &f.phi,
-                d: modal_diagonal(&f.lambda, &f.zeta, f.loss, w),
-                couple: Coupling::Dense(b.clone()),
-                xi_off: f.xi_off,
-            })
-            .collect();
-        let (y, _) = solve_hybrid(&a, &blocks, &by, &bxi_c, None).ok_or_else(|| {
-            MbsError::Numerical(format!("singular dynamic stiffness at {fhz} Hz"))
-        })?;
-        out.push(y.iter().zip(&cy).map(|(a, b)| a * *b).sum());
-    }
-    Ok(FrfResult {
-        freqs_hz: opts.freqs_hz.clone(),
-        receptance: out,
-    })
+    solve_hybrid(&a, &blocks, &by_c, &bxi_c, None).map(|r| r.0)
 }
 
 /// d_j(ω) = λ_j(1 + iη) − ω² + 2iζ_j√λ_j ω.
