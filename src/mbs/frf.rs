@@ -174,8 +174,8 @@ struct BodyCond<'a> {
     zeta: &'a [f64],
     loss: f64,
     xi_off: usize,
-    /// Products Φ_ik Φ_jk for the pairs i ≥ j, pair-major (n_pairs × n_modes).
-    pairs: Vec<f64>,
+    /// Products Φ_ik Φ_jk for the pairs i ≥ j (n_pairs × n_modes).
+    pairs: Mat<f64>,
     pair_idx: Vec<(usize, usize)>,
     /// y index of each interface coordinate when it is a plain coordinate of y.
     rows: Option<Vec<usize>>,
@@ -184,20 +184,41 @@ struct BodyCond<'a> {
 }
 
 impl BodyCond<'_> {
-    /// Interface receptance H = Φ diag(g) Φᵀ from g = 1/d (real and imaginary parts).
-    fn receptance(&self, gre: &[f64], gim: &[f64]) -> Mat<c64> {
+    /// Interface receptances for a chunk of frequencies (rad/s) as pair values (n_pairs × 2·n_ω:
+    /// real parts, then imaginary parts), by one matrix product of the pair products with the
+    /// modal factors 1/d_j(ω) — the O(n_w²·n_modes) work of every frequency in one GEMM.
+    fn receptances(&self, omegas: &[f64]) -> Mat<f64> {
+        let ne = self.lambda.len();
+        let nf = omegas.len();
+        let mut g = Mat::<f64>::zeros(ne, 2 * nf);
+        for (c, &w) in omegas.iter().enumerate() {
+            let d = modal_diagonal(self.lambda, self.zeta, self.loss, w);
+            for k in 0..ne {
+                let v = c64::new(1.0, 0.0) / d[k];
+                g[(k, c)] = v.re;
+                g[(k, nf + c)] = v.im;
+            }
+        }
+        let mut out = Mat::<f64>::zeros(self.pairs.nrows(), 2 * nf);
+        faer::linalg::matmul::matmul(
+            out.as_mut(),
+            faer::Accum::Replace,
+            self.pairs.as_ref(),
+            g.as_ref(),
+            1.0,
+            faer::Par::Seq,
+        );
+        out
+    }
+
+    /// H (n_w × n_w) of frequency `c` of a chunk of `nf` from [`Self::receptances`].
+    fn receptance_at(&self, hp: &Mat<f64>, c: usize, nf: usize) -> Mat<c64> {
         let nw = self.phi.nrows();
-        let ne = gre.len();
         let mut h = Mat::<c64>::zeros(nw, nw);
         for (p, &(i, j)) in self.pair_idx.iter().enumerate() {
-            let row = &self.pairs[p * ne..(p + 1) * ne];
-            let (mut re, mut im) = (0.0, 0.0);
-            for k in 0..ne {
-                re += row[k] * gre[k];
-                im += row[k] * gim[k];
-            }
-            h[(i, j)] = c64::new(re, im);
-            h[(j, i)] = c64::new(re, im);
+            let v = c64::new(hp[(p, c)], hp[(p, nf + c)]);
+            h[(i, j)] = v;
+            h[(j, i)] = v;
         }
         h
     }
@@ -212,7 +233,6 @@ impl BodyCond<'_> {
 pub fn frf(sys: &System, lin: &LinearModel, opts: &FrfOptions) -> Result<FrfResult> {
     let (by, cy, bxi) = projected_probes(sys, lin, opts)?;
     let ny = lin.null.ncols();
-    let xi_loaded = bxi.iter().any(|v| *v != 0.0);
     let mut bodies = Vec::new();
     let mut r0 = 0;
     for f in &lin.flex {
@@ -226,14 +246,12 @@ pub fn frf(sys: &System, lin: &LinearModel, opts: &FrfOptions) -> Result<FrfResu
                 (nz.len() == 1 && b[(i, nz[0])] == 1.0).then(|| nz[0])
             })
             .collect();
-        let mut pair_idx = Vec::new();
-        let mut pairs = Vec::new();
-        for i in 0..nw {
-            for j in 0..=i {
-                pair_idx.push((i, j));
-                pairs.extend((0..ne).map(|k| f.phi[(i, k)] * f.phi[(j, k)]));
-            }
-        }
+        let pair_idx: Vec<(usize, usize)> =
+            (0..nw).flat_map(|i| (0..=i).map(move |j| (i, j))).collect();
+        let pairs = Mat::from_fn(pair_idx.len(), ne, |p, k| {
+            let (i, j) = pair_idx[p];
+            f.phi[(i, k)] * f.phi[(j, k)]
+        });
         bodies.push(BodyCond {
             phi: &f.phi,
             lambda: &f.lambda,
@@ -246,88 +264,118 @@ pub fn frf(sys: &System, lin: &LinearModel, opts: &FrfOptions) -> Result<FrfResu
             b,
         });
     }
-    let values: Vec<Result<c64>> = opts
-        .freqs_hz
+    // Chunks of frequencies in parallel; inside a chunk one GEMM per body gives all
+    // receptances, then each frequency is one small LU (faer sequential inside rayon).
+    let chunks: Vec<&[f64]> = opts.freqs_hz.chunks(24).collect();
+    let per_chunk: Vec<Result<Vec<c64>>> = chunks
         .par_iter()
-        .map(|&fhz| {
-            let w = 2.0 * PI * fhz;
-            let singular = || {
-                MbsError::Numerical(format!(
-                    "the dynamic stiffness is singular at {fhz} Hz (an undamped resonance, or an unrestrained motion)"
-                ))
-            };
-            let mut s = Mat::from_fn(ny, ny, |i, j| {
-                c64::new(lin.k_red[(i, j)] - w * w * lin.m_red[(i, j)], w * lin.c_red[(i, j)])
-            });
-            let mut rhs = Mat::from_fn(ny, 1, |i, _| c64::new(by[i], 0.0));
-            let mut hybrid = false;
-            for bc in &bodies {
-                let d = modal_diagonal(bc.lambda, bc.zeta, bc.loss, w);
-                let (gre, gim): (Vec<f64>, Vec<f64>) = d
-                    .iter()
-                    .map(|v| {
-                        let g = c64::new(1.0, 0.0) / v;
-                        (g.re, g.im)
-                    })
-                    .unzip();
-                let h = bc.receptance(&gre, &gim);
-                let nw = h.nrows();
-                let Some(lu) = super::dense::lu(h) else {
-                    hybrid = true;
-                    break;
-                };
-                let mut dbb = Mat::<c64>::identity(nw, nw);
-                lu.solve_in_place(dbb.as_mut());
-                // Load on the body's modal coordinates: F = D_bb Φ D⁻¹ b_ξ enters y as Bᵀ F.
-                let extra: Option<Vec<c64>> = xi_loaded.then(|| {
-                    let g: Vec<c64> = (0..nw)
-                        .map(|i| {
-                            (0..bc.phi.ncols())
-                                .map(|k| c64::new(bc.phi[(i, k)] * bxi[bc.xi_off + k], 0.0) / d[k])
-                                .sum()
-                        })
-                        .collect();
-                    (0..nw).map(|i| (0..nw).map(|j| dbb[(i, j)] * g[j]).sum()).collect()
-                });
-                match &bc.rows {
-                    Some(rows) => {
-                        for i in 0..nw {
-                            for j in 0..nw {
-                                s[(rows[i], rows[j])] += dbb[(i, j)];
-                            }
-                            if let Some(e) = &extra {
-                                rhs[(rows[i], 0)] += e[i];
-                            }
-                        }
-                    }
-                    None => {
-                        let bcx = Mat::from_fn(nw, ny, |i, j| c64::new(bc.b[(i, j)], 0.0));
-                        let t = &dbb * &bcx;
-                        s += bcx.transpose() * &t;
-                        if let Some(e) = &extra {
-                            for j in 0..ny {
-                                rhs[(j, 0)] += (0..nw).map(|i| e[i] * bc.b[(i, j)]).sum::<c64>();
-                            }
-                        }
-                    }
-                }
-            }
-            let y: Vec<c64> = if hybrid {
-                let couples: Vec<&Mat<f64>> = bodies.iter().map(|bc| &bc.b).collect();
-                hybrid_at(lin, &couples, w, &by, &bxi).ok_or_else(singular)?
-            } else {
-                let lu = super::dense::lu(s).ok_or_else(singular)?;
-                lu.solve_in_place(rhs.as_mut());
-                (0..ny).map(|i| rhs[(i, 0)]).collect()
-            };
-            Ok(y.iter().zip(&cy).map(|(a, b)| a * *b).sum())
+        .map(|chunk| {
+            let omegas: Vec<f64> = chunk.iter().map(|f| 2.0 * PI * f).collect();
+            let hps: Vec<Mat<f64>> = bodies.iter().map(|bc| bc.receptances(&omegas)).collect();
+            chunk
+                .iter()
+                .enumerate()
+                .map(|(ci, &fhz)| {
+                    one_frequency(lin, &bodies, &hps, ci, chunk.len(), fhz, &by, &cy, &bxi)
+                })
+                .collect::<Result<Vec<c64>>>()
         })
         .collect();
-    let receptance = values.into_iter().collect::<Result<Vec<_>>>()?;
+    let mut receptance = Vec::with_capacity(opts.freqs_hz.len());
+    for r in per_chunk {
+        receptance.extend(r?);
+    }
     Ok(FrfResult {
         freqs_hz: opts.freqs_hz.clone(),
         receptance,
     })
+}
+
+/// One frequency of [`frf`]: the small system with each body's D_bb = H⁻¹, or the hybrid form
+/// where H is singular.
+#[allow(clippy::too_many_arguments)]
+fn one_frequency(
+    lin: &LinearModel,
+    bodies: &[BodyCond<'_>],
+    hps: &[Mat<f64>],
+    ci: usize,
+    nf: usize,
+    fhz: f64,
+    by: &[f64],
+    cy: &[f64],
+    bxi: &[f64],
+) -> Result<c64> {
+    let ny = lin.null.ncols();
+    let xi_loaded = bxi.iter().any(|v| *v != 0.0);
+    let w = 2.0 * PI * fhz;
+    let singular = || {
+        MbsError::Numerical(format!(
+            "the dynamic stiffness is singular at {fhz} Hz (an undamped resonance, or an unrestrained motion)"
+        ))
+    };
+    let mut s = Mat::from_fn(ny, ny, |i, j| {
+        c64::new(
+            lin.k_red[(i, j)] - w * w * lin.m_red[(i, j)],
+            w * lin.c_red[(i, j)],
+        )
+    });
+    let mut rhs = Mat::from_fn(ny, 1, |i, _| c64::new(by[i], 0.0));
+    let mut hybrid = false;
+    for (bc, hp) in bodies.iter().zip(hps) {
+        let d = modal_diagonal(bc.lambda, bc.zeta, bc.loss, w);
+        let h = bc.receptance_at(hp, ci, nf);
+        let nw = h.nrows();
+        let Some(lu) = super::dense::lu(h) else {
+            hybrid = true;
+            break;
+        };
+        let mut dbb = Mat::<c64>::identity(nw, nw);
+        lu.solve_in_place(dbb.as_mut());
+        // Load on the body's modal coordinates: F = D_bb Φ D⁻¹ b_ξ enters y as Bᵀ F.
+        let extra: Option<Vec<c64>> = xi_loaded.then(|| {
+            let g: Vec<c64> = (0..nw)
+                .map(|i| {
+                    (0..bc.phi.ncols())
+                        .map(|k| c64::new(bc.phi[(i, k)] * bxi[bc.xi_off + k], 0.0) / d[k])
+                        .sum()
+                })
+                .collect();
+            (0..nw)
+                .map(|i| (0..nw).map(|j| dbb[(i, j)] * g[j]).sum())
+                .collect()
+        });
+        match &bc.rows {
+            Some(rows) => {
+                for i in 0..nw {
+                    for j in 0..nw {
+                        s[(rows[i], rows[j])] += dbb[(i, j)];
+                    }
+                    if let Some(e) = &extra {
+                        rhs[(rows[i], 0)] += e[i];
+                    }
+                }
+            }
+            None => {
+                let bcx = Mat::from_fn(nw, ny, |i, j| c64::new(bc.b[(i, j)], 0.0));
+                let t = &dbb * &bcx;
+                s += bcx.transpose() * &t;
+                if let Some(e) = &extra {
+                    for j in 0..ny {
+                        rhs[(j, 0)] += (0..nw).map(|i| e[i] * bc.b[(i, j)]).sum::<c64>();
+                    }
+                }
+            }
+        }
+    }
+    let y: Vec<c64> = if hybrid {
+        let couples: Vec<&Mat<f64>> = bodies.iter().map(|bc| &bc.b).collect();
+        hybrid_at(lin, &couples, w, by, bxi).ok_or_else(singular)?
+    } else {
+        let lu = super::dense::lu(s).ok_or_else(singular)?;
+        lu.solve_in_place(rhs.as_mut());
+        (0..ny).map(|i| rhs[(i, 0)]).collect()
+    };
+    Ok(y.iter().zip(cy).map(|(a, b)| a * *b).sum())
 }
 
 /// The hybrid condensed solve for every frequency (no inverse of the interface receptance);
