@@ -34,5 +34,6 @@
 pub mod biodyn;
 pub mod fe;
 pub mod io;
+pub mod mbs;
 pub mod mesh;
 pub mod modal;

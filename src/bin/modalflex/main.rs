@@ -6,6 +6,7 @@ mod mesh_cmd;
 mod modes_cmd;
 mod reduce_cmd;
 mod truncation_cmd;
+mod run_cmd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -43,6 +44,8 @@ enum Command {
     Frf(frf_cmd::FrfArgs),
     /// Modal-truncation study: reductions at several cutoffs against the full model.
     Truncation(truncation_cmd::TruncationArgs),
+    /// Run a multibody model file: statics, modes, frequency response, transient.
+    Run(run_cmd::RunArgs),
 }
 
 fn main() -> ExitCode {
@@ -58,6 +61,7 @@ fn main() -> ExitCode {
         Command::Vtu(a) => reduce_cmd::run_vtu(a),
         Command::Frf(a) => frf_cmd::run(a),
         Command::Truncation(a) => truncation_cmd::run(a),
+        Command::Run(a) => run_cmd::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
