@@ -155,6 +155,55 @@ pub struct EigenStats {
     pub max_backward_error: f64,
     /// Stored values of one LDLᵀ factor (memory: 8 bytes each).
     pub factor_values: usize,
+    /// Where the wall time went, summed over the whole solution (s).
+    pub time: EigenTimes,
+    /// One record per Lanczos run, in the order they were made.
+    pub runs: Vec<RunStats>,
+}
+
+/// Wall time (s) of the stages of the eigen solution. Under load or with several threads the
+/// stages are wall-clock intervals of one thread, so they add up to about the total.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct EigenTimes {
+    /// Symbolic analysis (ordering and elimination tree) of the shared pattern, once.
+    pub analysis_s: f64,
+    /// Numeric LDLᵀ factorisations of K − σM (all shifts, inertia checkpoints included).
+    pub factorize_s: f64,
+    /// Triangular solves with the factors (the shift-invert operator).
+    pub solve_s: f64,
+    /// M·X products and Gram–Schmidt against the basis and the locked modes.
+    pub orthogonalize_s: f64,
+    /// Dense eigen solves of the projected matrix and the convergence tests.
+    pub rayleigh_ritz_s: f64,
+    /// Ritz vectors, Rayleigh-quotient refinement and the final residuals.
+    pub refine_s: f64,
+    /// The whole solution.
+    pub total_s: f64,
+}
+
+/// What one Lanczos run (one shift) did.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct RunStats {
+    /// The shift as a frequency (Hz; negative shifts as −√|σ|/2π).
+    pub shift_hz: f64,
+    /// Block steps.
+    pub steps: usize,
+    /// Final basis size (columns).
+    pub basis: usize,
+    /// Accepted modes the run was M-orthogonalised against.
+    pub locked: usize,
+    /// Modes this run added.
+    pub new_modes: usize,
+    /// Dense Rayleigh–Ritz solves (convergence tests) made.
+    pub ritz_solves: usize,
+    /// Second Gram–Schmidt passes made (the DGKS test asked for them).
+    pub second_passes: usize,
+    /// Triangular solves (s).
+    pub solve_s: f64,
+    /// Orthogonalisation (s).
+    pub orthogonalize_s: f64,
+    /// Rayleigh–Ritz (s).
+    pub rayleigh_ritz_s: f64,
 }
 
 /// The result: eigenvalues λ = ω² (rad²/s²), M-orthonormal mode shapes, completeness proof.
@@ -250,7 +299,9 @@ pub fn solve(
         }
         _ => {}
     }
+    let t_start = Instant::now();
     let analysis = ShiftAnalysis::new(k, m)?;
+    let analysis_s = t_start.elapsed().as_secs_f64();
     let n = k.nrows();
     let mut slicer = Slicer {
         analysis: &analysis,
@@ -262,9 +313,14 @@ pub fn solve(
         below_zero: None,
         stats: EigenStats {
             factor_values: analysis.factor_len(),
+            time: EigenTimes {
+                analysis_s,
+                ..Default::default()
+            },
             ..Default::default()
         },
         run_index: 0,
+        t_start,
     };
     if n == 0 {
         return Ok(slicer.finish(None, 0.0, usize::MAX));
@@ -355,6 +411,8 @@ struct Slicer<'a> {
     below_zero: Option<ShiftedFactor<'a>>,
     stats: EigenStats,
     run_index: u64,
+    /// When the solution started (for `EigenTimes::total_s`).
+    t_start: Instant,
 }
 
 impl<'a> Slicer<'a> {
@@ -370,6 +428,7 @@ impl<'a> Slicer<'a> {
         let t0 = Instant::now();
         let f = self.analysis.factor(sigma, self.opts.par)?;
         self.stats.factorizations += 1;
+        self.stats.time.factorize_s += t0.elapsed().as_secs_f64();
         self.say(format!(
             "  LDLT at {:.3} Hz: {} eigenvalues below ({:.2} s)",
             shift_hz(f.sigma),
@@ -634,12 +693,14 @@ impl<'a> Slicer<'a> {
         let t0 = Instant::now();
         let res = lanczos::run(fac, self.m, locked, lower, upper, cfg)?;
         let before = self.found.len();
+        let t_refine = Instant::now();
         let pairs: Vec<RitzPair> = res
             .pairs
             .into_iter()
             .filter(|p| p.lambda > lower.lower && p.lambda < limit)
             .collect();
         let (pairs, worst) = self.rayleigh_refine(pairs);
+        self.stats.time.refine_s += t_refine.elapsed().as_secs_f64();
         if worst > 0.0 {
             self.say(format!(
                 "  Rayleigh quotients moved the Ritz values by up to {worst:.1e} (relative)"
@@ -654,6 +715,21 @@ impl<'a> Slicer<'a> {
         self.stats.shifts_hz.push(shift_hz(fac.sigma));
         self.stats.lanczos_steps += res.steps;
         self.stats.max_basis = self.stats.max_basis.max(res.basis);
+        self.stats.time.solve_s += res.solve_s;
+        self.stats.time.orthogonalize_s += res.orthogonalize_s;
+        self.stats.time.rayleigh_ritz_s += res.rayleigh_ritz_s;
+        self.stats.runs.push(RunStats {
+            shift_hz: shift_hz(fac.sigma),
+            steps: res.steps,
+            basis: res.basis,
+            locked: nl,
+            new_modes: self.found.len() - before,
+            ritz_solves: res.ritz_solves,
+            second_passes: res.second_passes,
+            solve_s: res.solve_s,
+            orthogonalize_s: res.orthogonalize_s,
+            rayleigh_ritz_s: res.rayleigh_ritz_s,
+        });
         self.say(format!(
             "  Lanczos at {:.3} Hz: {} steps, basis {}, {nl} locked, {} new modes ({} in all){} ({:.2} s)",
             shift_hz(fac.sigma),
@@ -718,9 +794,12 @@ impl<'a> Slicer<'a> {
         let kk = self.found.len();
         let shapes = Mat::<f64>::from_fn(n, kk, |i, j| self.found[j].vector[i]);
         let eigenvalues: Vec<f64> = self.found.iter().map(|p| p.lambda).collect();
+        let t_res = Instant::now();
         let res = residuals(self.k, self.m, &shapes, &eigenvalues, self.opts.par);
         self.stats.max_relative_residual = res.relative;
         self.stats.max_backward_error = res.backward;
+        self.stats.time.refine_s += t_res.elapsed().as_secs_f64();
+        self.stats.time.total_s = self.t_start.elapsed().as_secs_f64();
         Modes {
             eigenvalues,
             shapes,

@@ -76,6 +76,14 @@ pub(crate) struct RunResult {
     pub steps: usize,
     /// Final basis size.
     pub basis: usize,
+    /// Wall time of the triangular solves, the orthogonalisation and the Rayleigh–Ritz
+    /// solves with convergence tests (s).
+    pub solve_s: f64,
+    pub orthogonalize_s: f64,
+    pub rayleigh_ritz_s: f64,
+    /// Dense Rayleigh–Ritz solves made, and second Gram–Schmidt passes made.
+    pub ritz_solves: usize,
+    pub second_passes: usize,
 }
 
 /// Runs block Lanczos with the factor of K − σM until the goals are met or the basis is full.
@@ -127,6 +135,8 @@ pub(crate) fn run(
     // Column ranges of the blocks: block j occupies [starts[j], starts[j+1]).
     let mut starts = vec![0usize, b0];
     let mut steps = 0usize;
+    let (mut solve_s, mut orth_s, mut ritz_s) = (0.0, 0.0, 0.0);
+    let mut ritz_solves = 0usize;
     loop {
         let j = starts.len() - 2;
         let (p, bj) = (starts[j], starts[j + 1] - starts[j]);
@@ -138,6 +148,7 @@ pub(crate) fn run(
         let t_solve = std::time::Instant::now();
         fac.solve_in_place(w.as_mut(), par);
         let t_solve = t_solve.elapsed().as_secs_f64();
+        solve_s += t_solve;
         let t_orth = std::time::Instant::now();
         let mut mw = Mat::<f64>::zeros(n, bj);
         sparse_dense_matmul(mw.as_mut(), Accum::Replace, m, w.as_ref(), 1.0, par);
@@ -222,7 +233,9 @@ pub(crate) fn run(
 
         // Rayleigh–Ritz on T[0..q, 0..q] and the convergence tests.
         let t_orth = t_orth.elapsed().as_secs_f64();
+        orth_s += t_orth;
         let t_ritz = std::time::Instant::now();
+        ritz_solves += 1;
         let tq = t.as_ref().submatrix(0, 0, q, q).to_owned();
         let evd = tq
             .self_adjoint_eigen(Side::Lower)
@@ -275,6 +288,7 @@ pub(crate) fn run(
             }
         };
         let done = lower_ok && upper_ok;
+        ritz_s += t_ritz.elapsed().as_secs_f64();
         if std::env::var_os("MODALFLEX_DEBUG_STEPS").is_some() {
             let nconv = converged.iter().filter(|&&c| c).count();
             eprintln!(
@@ -306,6 +320,11 @@ pub(crate) fn run(
                 satisfied: done,
                 steps,
                 basis: q,
+                solve_s,
+                orthogonalize_s: orth_s,
+                rayleigh_ritz_s: ritz_s,
+                ritz_solves,
+                second_passes: steps,
             });
         }
     }

@@ -161,6 +161,17 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
     let modes = eigen::solve(k.as_ref(), m.as_ref(), selection, &opts)
         .with_context(|| format!("modal analysis of {}", a.mesh.display()))?;
     let t_eigen = t2.elapsed().as_secs_f64();
+    let tm = &modes.stats.time;
+    progress(&format!(
+        "eigen time split (s): analysis {:.3}, factorisations {:.3}, solves {:.3}, orthogonalisation {:.3}, Rayleigh-Ritz {:.3}, refinement and residuals {:.3}; total {:.3}",
+        tm.analysis_s,
+        tm.factorize_s,
+        tm.solve_s,
+        tm.orthogonalize_s,
+        tm.rayleigh_ritz_s,
+        tm.refine_s,
+        tm.total_s
+    ));
     let freqs = modes.frequencies_hz();
     // Effective masses and inertias for rigid base motions: how much of what moves with the
     // clamped sets these modes carry (the measure of what the truncation keeps).
