@@ -22,12 +22,13 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use faer::sparse::SparseColMatRef;
-use faer::sparse::linalg::matmul::sparse_dense_matmul;
-use faer::{Accum, Mat, MatRef, Par};
+use faer::sparse::{SparseColMat, SparseColMatRef, SymbolicSparseColMat};
+use faer::{Mat, MatRef, Par};
 
-use super::lanczos::{self, Locked, LowerGoal, RitzPair, RunConfig, UpperGoal};
+use super::lanczos::{self, LowerGoal, RitzPair, RunConfig, UpperGoal};
+use super::ordering::FillOrdering;
 use super::shift::{ShiftAnalysis, ShiftedFactor};
+use super::spmm::sym_times;
 
 /// Errors of the eigen solution.
 #[derive(Debug, thiserror::Error)]
@@ -119,8 +120,14 @@ pub struct EigenOptions {
     pub par: Par,
     /// Seed of the random start blocks (results are reproducible for a given seed).
     pub seed: u64,
-    /// Optional progress reporting.
+    /// Optional progress reporting: one line per factorisation and per Lanczos run.
     pub progress: Option<Progress>,
+    /// Fill-reducing ordering of the shifted factorisations (default: nested dissection of
+    /// the node graph).
+    pub ordering: FillOrdering,
+    /// Also send per-step Lanczos diagnostics (Ritz values, residuals, convergence counts)
+    /// to `progress` (default off; replaces the former `MODALFLEX_DEBUG_STEPS` variable).
+    pub trace_steps: bool,
 }
 
 impl Default for EigenOptions {
@@ -132,6 +139,8 @@ impl Default for EigenOptions {
             par: Par::rayon(0),
             seed: 0x6d6f_6461_6c66_6c78,
             progress: None,
+            ordering: FillOrdering::default(),
+            trace_steps: false,
         }
     }
 }
@@ -300,13 +309,16 @@ pub fn solve(
         _ => {}
     }
     let t_start = Instant::now();
-    let analysis = ShiftAnalysis::new(k, m)?;
+    let analysis = ShiftAnalysis::with_ordering(k, m, opts.ordering)?;
+    // M is applied on its own pattern: the consistent mass of a vector field is a scalar node
+    // matrix ⊗ I₃, so two thirds of the entries it has on K's pattern are exact zeros.
+    let m_own = drop_exact_zeros(m)?;
     let analysis_s = t_start.elapsed().as_secs_f64();
     let n = k.nrows();
     let mut slicer = Slicer {
         analysis: &analysis,
         k,
-        m,
+        m: m_own.as_ref(),
         opts,
         found: Vec::new(),
         checkpoints: Vec::new(),
@@ -419,8 +431,6 @@ impl<'a> Slicer<'a> {
     fn say(&self, msg: String) {
         if let Some(p) = &self.opts.progress {
             p(&msg);
-        } else if std::env::var_os("MODALFLEX_DEBUG").is_some() {
-            eprintln!("{msg}");
         }
     }
 
@@ -519,12 +529,19 @@ impl<'a> Slicer<'a> {
         RunConfig {
             block: b,
             max_basis: (3 * wanted + 8 * b).max(16 * b),
+            wanted,
             tol: self.opts.tol,
             par: self.opts.par,
             seed: self
                 .opts
                 .seed
                 .wrapping_add(self.run_index.wrapping_mul(0x9e37_79b9_7f4a_7c15)),
+            solve_flops: 4.0 * self.analysis.factor_len() as f64,
+            trace: if self.opts.trace_steps {
+                self.opts.progress.clone()
+            } else {
+                None
+            },
         }
     }
 
@@ -674,22 +691,20 @@ impl<'a> Slicer<'a> {
         let cfg = self.config(wanted);
         let n = self.k.nrows();
         // Lock the accepted modes above the lower bound (so none is found twice) and those in a
-        // band below it as wide as (bound, σ]: they would otherwise converge again and waste
-        // basis. Modes further down have |θ| below half that of any wanted one; they are not
-        // locked (the deflation cost grows with the count) and any copy of them that converges
-        // falls below the bound, where nothing is accepted.
+        // band below it a quarter as wide as (bound, σ]: they would converge again first and
+        // waste basis. Modes further down have |θ| below 0.8 of any wanted one; they are not
+        // locked (the deflation is about half the orthogonalisation work per locked vector
+        // per step: a band as wide as (bound, σ] cost ~15 % more time on the 6k-DOF soft
+        // tube) and any copy of them that converges falls below the bound, where nothing is
+        // accepted.
         let sigma = fac.sigma;
-        let band = (sigma - lower.lower).max(0.25 * sigma.abs());
+        let band = 0.25 * (sigma - lower.lower).max(0.25 * sigma.abs());
         let lock: Vec<usize> = (0..self.found.len())
             .filter(|&j| self.found[j].lambda > lower.lower - band)
             .collect();
         let nl = lock.len();
         let x = Mat::<f64>::from_fn(n, nl, |i, j| self.found[lock[j]].vector[i]);
-        let mx = sparse_times(self.m, x.as_ref(), self.opts.par);
-        let locked = (nl > 0).then(|| Locked {
-            x: x.as_ref(),
-            mx: mx.as_ref(),
-        });
+        let locked = (nl > 0).then(|| x.as_ref());
         let t0 = Instant::now();
         let res = lanczos::run(fac, self.m, locked, lower, upper, cfg)?;
         let before = self.found.len();
@@ -826,12 +841,32 @@ fn interpolate(a: f64, n_a: usize, b: f64, n_b: usize, target: usize, floor: f64
     sigma.clamp(lo + 0.02 * width, b - 0.02 * width)
 }
 
+/// A copy of A without its stored exact zeros (same values, smaller pattern).
+fn drop_exact_zeros(
+    a: SparseColMatRef<'_, usize, f64>,
+) -> Result<SparseColMat<usize, f64>, EigenError> {
+    let mut col_ptr = Vec::with_capacity(a.ncols() + 1);
+    col_ptr.push(0usize);
+    let mut row_idx = Vec::new();
+    let mut val = Vec::new();
+    for j in 0..a.ncols() {
+        for (i, &v) in a.row_idx_of_col(j).zip(a.val_of_col(j)) {
+            if v != 0.0 {
+                row_idx.push(i);
+                val.push(v);
+            }
+        }
+        col_ptr.push(row_idx.len());
+    }
+    let sym =
+        SymbolicSparseColMat::new_unsorted_checked(a.nrows(), a.ncols(), col_ptr, None, row_idx);
+    Ok(SparseColMat::new(sym, val))
+}
+
 /// A·X for a sparse A and a dense block X (an empty X gives an empty product).
 fn sparse_times(a: SparseColMatRef<'_, usize, f64>, x: MatRef<'_, f64>, par: Par) -> Mat<f64> {
     let mut ax = Mat::<f64>::zeros(a.nrows(), x.ncols());
-    if x.ncols() > 0 {
-        sparse_dense_matmul(ax.as_mut(), Accum::Replace, a, x, 1.0, par);
-    }
+    sym_times(a, x, ax.as_mut(), par);
     ax
 }
 

@@ -4,7 +4,9 @@
 pub mod eigen;
 pub(crate) mod lanczos;
 pub mod participation;
+pub mod ordering;
 pub mod shift;
+mod spmm;
 
 pub use eigen::{EigenError, EigenOptions, ModeSelection, Modes};
 pub use participation::{Participation, participation};

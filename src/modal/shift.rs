@@ -3,17 +3,25 @@
 //! By Sylvester's law of inertia the number of negative pivots of an LDLᵀ of K − σM equals
 //! the number of eigenvalues of K φ = λ M φ below σ (M positive definite). The same factor is
 //! the shift-invert operator of the Lanczos iteration, so one factorisation serves both.
+//!
+//! The symbolic analysis (fill-reducing ordering, [`FillOrdering`]) is made once; the value
+//! buffer of K − σM, the factor values and the factorisation and solve workspaces are
+//! recycled from one shift to the next (a dropped [`ShiftedFactor`] returns its factor
+//! buffer), so a walk over many shifts allocates them once.
 
-use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::ldlt::factor::LdltRegularization;
 use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, LdltRef, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
     factorize_symbolic_cholesky, supernodal::SupernodalLdltRef,
 };
+use faer::perm::PermRef;
 use faer::sparse::{SparseColMat, SparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
+use std::sync::Mutex;
 
 use super::eigen::EigenError;
+use super::ordering::{self, FillOrdering};
 
 /// The symbolic analysis (ordering and factor structure) of the common pattern of K and M,
 /// computed once and reused for every shift.
@@ -22,13 +30,29 @@ pub struct ShiftAnalysis {
     /// Pattern and values of K, and values of M on the same pattern.
     k: SparseColMat<usize, f64>,
     m_val: Vec<f64>,
+    ordering: FillOrdering,
+    /// Recycled buffers: values of K − σM, factor values (one per live factor), the
+    /// factorisation workspace.
+    shifted_vals: Mutex<Vec<f64>>,
+    factor_pool: Mutex<Vec<Vec<f64>>>,
+    factor_mem: Mutex<Option<(StackReq, MemBuffer)>>,
 }
 
 impl ShiftAnalysis {
-    /// Analyses the pattern of K (which M must share) with an AMD ordering.
+    /// Analyses the pattern of K (which M must share, or both are brought onto the union of
+    /// their patterns) with the default ordering ([`FillOrdering::NestedDissection`]).
     pub fn new(
         k: SparseColMatRef<'_, usize, f64>,
         m: SparseColMatRef<'_, usize, f64>,
+    ) -> Result<Self, EigenError> {
+        Self::with_ordering(k, m, FillOrdering::default())
+    }
+
+    /// Analyses the pattern with the given fill-reducing ordering.
+    pub fn with_ordering(
+        k: SparseColMatRef<'_, usize, f64>,
+        m: SparseColMatRef<'_, usize, f64>,
+        ordering: FillOrdering,
     ) -> Result<Self, EigenError> {
         let (n, nc) = (k.nrows(), k.ncols());
         if n != nc || m.nrows() != n || m.ncols() != n {
@@ -53,10 +77,18 @@ impl ShiftAnalysis {
             debug_assert_eq!(ku.symbolic().row_idx(), mu.symbolic().row_idx());
             (ku, mu.val().to_vec())
         };
+        let nd = match ordering {
+            FillOrdering::Amd => None,
+            FillOrdering::NestedDissection => Some(ordering::nested_dissection(k_own.symbolic())?),
+        };
+        let order = match &nd {
+            None => SymmetricOrdering::Amd,
+            Some((fwd, inv)) => SymmetricOrdering::Custom(PermRef::new_checked(fwd, inv, n)),
+        };
         let symbolic = factorize_symbolic_cholesky(
             k_own.symbolic(),
             Side::Lower,
-            SymmetricOrdering::Amd,
+            order,
             CholeskySymbolicParams::default(),
         )
         .map_err(|e| EigenError::Factorization(format!("symbolic analysis failed: {e:?}")))?;
@@ -64,7 +96,16 @@ impl ShiftAnalysis {
             symbolic,
             k: k_own,
             m_val,
+            ordering,
+            shifted_vals: Mutex::new(Vec::new()),
+            factor_pool: Mutex::new(Vec::new()),
+            factor_mem: Mutex::new(None),
         })
+    }
+
+    /// The fill-reducing ordering in use.
+    pub fn ordering(&self) -> FillOrdering {
+        self.ordering
     }
 
     /// Number of rows (DOFs).
@@ -83,33 +124,42 @@ impl ShiftAnalysis {
     /// by a relative 1e-9 and the factorisation repeated.
     pub fn factor(&self, sigma: f64, par: Par) -> Result<ShiftedFactor<'_>, EigenError> {
         let mut sigma = sigma;
+        let mut vals = std::mem::take(&mut *lock(&self.shifted_vals));
+        let mut l_vals = lock(&self.factor_pool).pop().unwrap_or_default();
+        l_vals.resize(self.symbolic.len_val(), 0.0);
+        let req = self
+            .symbolic
+            .factorize_numeric_ldlt_scratch::<f64>(par, Default::default());
+        let mut mem_slot = lock(&self.factor_mem);
+        if mem_slot.as_ref().is_none_or(|(r, _)| *r != req) {
+            *mem_slot = Some((req, MemBuffer::new(req)));
+        }
+        let (_, mem) = mem_slot.as_mut().expect("just filled");
         for _attempt in 0..4 {
-            let vals: Vec<f64> = self
-                .k
-                .val()
-                .iter()
-                .zip(&self.m_val)
-                .map(|(&k, &m)| k - sigma * m)
-                .collect();
-            let a = SparseColMatRef::new(self.k.symbolic(), &vals);
-            let mut l_vals = vec![0.0; self.symbolic.len_val()];
-            let mut mem = MemBuffer::new(
-                self.symbolic
-                    .factorize_numeric_ldlt_scratch::<f64>(par, Default::default()),
+            vals.clear();
+            vals.extend(
+                self.k
+                    .val()
+                    .iter()
+                    .zip(&self.m_val)
+                    .map(|(&k, &m)| k - sigma * m),
             );
+            let a = SparseColMatRef::new(self.k.symbolic(), &vals);
             let res = self.symbolic.factorize_numeric_ldlt(
                 &mut l_vals,
                 a,
                 Side::Lower,
                 LdltRegularization::default(),
                 par,
-                MemStack::new(&mut mem),
+                MemStack::new(mem),
                 Default::default(),
             );
             match res {
                 Ok(_) => {
+                    *lock(&self.shifted_vals) = vals;
                     let d = ldlt_diagonal(&self.symbolic, &l_vals);
                     if d.iter().any(|x| !x.is_finite()) {
+                        lock(&self.factor_pool).push(l_vals);
                         return Err(EigenError::Factorization(format!(
                             "LDLT of K - sigma*M at sigma = {sigma:e} produced non-finite pivots"
                         )));
@@ -122,6 +172,7 @@ impl ShiftAnalysis {
                         l_vals,
                         negative_pivots: negative,
                         min_abs_pivot,
+                        solve_mem: Mutex::new(None),
                     });
                 }
                 Err(_) => {
@@ -130,10 +181,17 @@ impl ShiftAnalysis {
                 }
             }
         }
+        lock(&self.factor_pool).push(l_vals);
+        *lock(&self.shifted_vals) = vals;
         Err(EigenError::Factorization(format!(
             "K - sigma*M is singular at sigma = {sigma:e} even after nudging the shift"
         )))
     }
+}
+
+/// Locks a buffer slot; a slot poisoned by a panic elsewhere is still a valid buffer.
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 fn sparse_err<E: std::fmt::Debug>(e: E) -> EigenError {
@@ -185,18 +243,31 @@ pub struct ShiftedFactor<'a> {
     pub negative_pivots: usize,
     /// Smallest |pivot|, a warning sign when σ sits almost on an eigenvalue.
     pub min_abs_pivot: f64,
+    /// Solve workspace, sized for the widest right-hand side seen so far.
+    solve_mem: Mutex<Option<(usize, MemBuffer)>>,
 }
 
 impl ShiftedFactor<'_> {
     /// Overwrites `rhs` (n × k) with (K − σM)⁻¹ rhs.
     pub fn solve_in_place(&self, rhs: MatMut<'_, f64>, par: Par) {
         let sym = &self.analysis.symbolic;
-        let mut mem = MemBuffer::new(sym.solve_in_place_scratch::<f64>(rhs.ncols(), par));
+        let k = rhs.ncols();
+        let mut slot = lock(&self.solve_mem);
+        if slot.as_ref().is_none_or(|(width, _)| *width < k) {
+            *slot = Some((k, MemBuffer::new(sym.solve_in_place_scratch::<f64>(k, par))));
+        }
+        let (_, mem) = slot.as_mut().expect("just filled");
         LdltRef::new(sym, &self.l_vals).solve_in_place_with_conj(
             Conj::No,
             rhs,
             par,
-            MemStack::new(&mut mem),
+            MemStack::new(mem),
         );
+    }
+}
+
+impl Drop for ShiftedFactor<'_> {
+    fn drop(&mut self) {
+        lock(&self.analysis.factor_pool).push(std::mem::take(&mut self.l_vals));
     }
 }

@@ -8,6 +8,7 @@ use clap::Args;
 use modalflex::fe::{AssemblyPlan, DofMap, Material, element::mesh_volume, write_matrix_market};
 use modalflex::mesh::{TetMesh, gmsh, vtk};
 use modalflex::modal::eigen::{self, EigenOptions, ModeSelection, Modes};
+use modalflex::modal::ordering::FillOrdering;
 use modalflex::modal::participation;
 use serde_json::json;
 use std::io::Write;
@@ -65,6 +66,10 @@ pub struct ModesArgs {
     /// Lanczos convergence tolerance on the relative Ritz residual.
     #[arg(long, default_value_t = EigenOptions::default().tol)]
     pub tol: f64,
+    /// Fill-reducing ordering of the sparse LDLT factorisations: `nd` (METIS nested
+    /// dissection of the node graph) or `amd` (faer's minimum degree on the DOF graph).
+    #[arg(long, default_value = "nd", value_parser = ["nd", "amd"])]
+    pub ordering: String,
     /// Do not print the table of modes (the summary line is still printed).
     #[arg(long)]
     pub quiet: bool,
@@ -154,6 +159,11 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
         block_size: a.block_size,
         slice_modes: a.slice_modes,
         tol: a.tol,
+        ordering: if a.ordering == "amd" {
+            FillOrdering::Amd
+        } else {
+            FillOrdering::NestedDissection
+        },
         progress: Some(Arc::new(|msg: &str| eprintln!("{msg}"))),
         ..Default::default()
     };
