@@ -322,7 +322,6 @@ pub fn solve(
         opts,
         found: Vec::new(),
         checkpoints: Vec::new(),
-        below_zero: None,
         stats: EigenStats {
             factor_values: analysis.factor_len(),
             time: EigenTimes {
@@ -361,12 +360,32 @@ pub fn solve(
             if count == 0 {
                 return Ok(slicer.finish(None, 0.0, 0));
             }
-            let lambda_ref = 1e-3 * diag_ratio(k, m);
-            slicer.checkpoint_below_zero(-lambda_ref)?;
-            let top = slicer.walk(Goal::Lowest { count })?;
+            slicer.checkpoints.push(Checkpoint {
+                sigma: f64::NEG_INFINITY,
+                nu: 0,
+                used: true,
+            });
+            let top = slicer.bracket_lowest(count, weyl_estimate(k, m, count))?;
+            slicer.walk(Goal::Below { lambda_c: top })?;
+            slicer.check_semi_definite(1e-8 * top.abs())?;
             Ok(slicer.finish(None, lambda_to_hz(top), count))
         }
     }
+}
+
+/// An estimate of the `count`-th eigenvalue (rad²/s²) from Weyl's law for 3D solids,
+/// N(λ) ∝ λ^{3/2}, scaled to the discrete spectrum: λ_N ≈ c · (ΣK_ii/ΣM_ii) · (N/n)^{2/3}.
+/// c = 0.24 was read off the clamped Gmsh Tet10 tubes (N = 10 and 45 both gave 0.24 at 15k
+/// DOFs); the estimate only places the first inertia checkpoint, which
+/// [`Slicer::bracket_lowest`] then corrects from the counts.
+fn weyl_estimate(
+    k: SparseColMatRef<'_, usize, f64>,
+    m: SparseColMatRef<'_, usize, f64>,
+    count: usize,
+) -> f64 {
+    let n = k.nrows().max(1) as f64;
+    let aim = (count as f64 * 1.1 + 2.0).min(n);
+    0.24 * diag_ratio(k, m) * (aim / n).powf(2.0 / 3.0)
 }
 
 /// Σ diag K / Σ diag M: a scale of the upper part of the spectrum (rad²/s²).
@@ -391,8 +410,6 @@ fn diag_ratio(k: SparseColMatRef<'_, usize, f64>, m: SparseColMatRef<'_, usize, 
 enum Goal {
     /// Every eigenvalue below λ_c (a checkpoint made before the walk).
     Below { lambda_c: f64 },
-    /// The `count` lowest eigenvalues, below some checkpoint.
-    Lowest { count: usize },
 }
 
 /// A shift at which the inertia is known: ν(σ) eigenvalues lie below σ.
@@ -419,8 +436,7 @@ struct Slicer<'a> {
     opts: &'a EigenOptions,
     found: Vec<RitzPair>,
     checkpoints: Vec<Checkpoint>,
-    /// The factor below zero, kept for the first run of a lowest-count walk.
-    below_zero: Option<ShiftedFactor<'a>>,
+
     stats: EigenStats,
     run_index: u64,
     /// When the solution started (for `EigenTimes::total_s`).
@@ -468,18 +484,6 @@ impl<'a> Slicer<'a> {
         }
         self.checkpoints.insert(pos, cp);
         Ok((cp.nu, f))
-    }
-
-    fn checkpoint_below_zero(&mut self, sigma: f64) -> Result<(), EigenError> {
-        let (nu, f) = self.checkpoint(sigma)?;
-        if nu != 0 {
-            return Err(EigenError::Indefinite {
-                sigma: f.sigma,
-                negative: nu,
-            });
-        }
-        self.below_zero = Some(f);
-        Ok(())
     }
 
     /// Refuses accepted eigenvalues below −`tol` (rad²/s²): K is then not positive
@@ -545,28 +549,49 @@ impl<'a> Slicer<'a> {
         }
     }
 
+    /// Finds a checkpoint σ with count ≤ ν(σ) ≤ 2·count + 12, starting from the estimate
+    /// `sigma` and correcting by Weyl's law from each count; returns it (the top checkpoint).
+    fn bracket_lowest(&mut self, count: usize, mut sigma: f64) -> Result<f64, EigenError> {
+        let n = self.k.nrows();
+        let aim = (count as f64 * 1.1 + 2.0).min(n as f64);
+        for _ in 0..60 {
+            let (nu, fac) = self.checkpoint(sigma)?;
+            let used_sigma = fac.sigma;
+            drop(fac);
+            if nu >= count && (nu <= 2 * count + 12 || nu == n) {
+                return Ok(used_sigma);
+            }
+            if nu > count {
+                // Too far up: drop this checkpoint (the walk completes every interval up to
+                // the top one) and come down.
+                self.checkpoints.retain(|c| c.sigma != used_sigma);
+            }
+            let ratio = (aim / (nu.max(1) as f64)).powf(2.0 / 3.0).clamp(0.25, 4.0);
+            sigma = if sigma > 0.0 {
+                sigma * ratio
+            } else {
+                sigma.abs().max(f64::MIN_POSITIVE) * 4.0
+            };
+        }
+        Err(EigenError::Incomplete {
+            found: 0,
+            expected: count,
+            below_hz: lambda_to_hz(sigma),
+        })
+    }
+
     /// Walks up the spectrum until the goal is established; returns the highest shift
     /// below which every eigenvalue is known.
     fn walk(&mut self, goal: Goal) -> Result<f64, EigenError> {
         let s = self.opts.slice_modes;
-        let limit = match goal {
-            Goal::Below { lambda_c } => lambda_c,
-            Goal::Lowest { .. } => f64::INFINITY,
-        };
+        let Goal::Below { lambda_c: limit } = goal;
         for _ in 0..10_000 {
             let Some(i) = self.first_incomplete()? else {
                 let top = *self
                     .checkpoints
                     .last()
                     .expect("the walk starts from a checkpoint at or below zero");
-                match goal {
-                    Goal::Below { .. } => return Ok(top.sigma),
-                    Goal::Lowest { count } if top.nu >= count => return Ok(top.sigma),
-                    Goal::Lowest { count } => {
-                        self.extend(top, count)?;
-                        continue;
-                    }
-                }
+                return Ok(top.sigma);
             };
             let (lo, hi) = (self.checkpoints[i - 1], self.checkpoints[i]);
             let missing = hi.nu - self.found_below(hi.sigma);
@@ -592,7 +617,7 @@ impl<'a> Slicer<'a> {
             let sigma = interpolate(a, n_a, hi.sigma, hi.nu, target, lo.sigma);
             let (nu, fac) = self.checkpoint(sigma)?;
             let lower_missing = nu - self.found_below(fac.sigma);
-            if lower_missing > 2 * s {
+            if 2 * lower_missing > 3 * s {
                 continue; // too many below the new shift: split again first
             }
             let (upper_missing, upper_limit) = {
@@ -629,53 +654,6 @@ impl<'a> Slicer<'a> {
             expected: self.checkpoints.last().map_or(0, |c| c.nu),
             below_hz: lambda_to_hz(self.checkpoints.last().map_or(0.0, |c| c.sigma)),
         })
-    }
-
-    /// Lowest-count mode with every interval complete but too few modes: run at the top
-    /// checkpoint if unused, otherwise add a checkpoint further up (Weyl's law N ∝ λ^{3/2}).
-    fn extend(&mut self, top: Checkpoint, count: usize) -> Result<(), EigenError> {
-        let s = self.opts.slice_modes;
-        if !top.used {
-            let fac = match self.below_zero.take() {
-                Some(f) if f.sigma == top.sigma => f,
-                _ => self.factor(top.sigma)?,
-            };
-            let want = (count - top.nu + 1).min(s).max(1);
-            self.run_at(
-                &fac,
-                LowerGoal {
-                    lower: top.sigma,
-                    count: 0,
-                },
-                UpperGoal::AtLeast(want),
-                want,
-                f64::INFINITY,
-            )?;
-            if let Some(c) = self.checkpoints.iter_mut().find(|c| c.sigma == top.sigma) {
-                c.used = true;
-            }
-            return Ok(());
-        }
-        let n_found = self.found.len();
-        let u = self
-            .found
-            .iter()
-            .map(|p| p.lambda)
-            .fold(top.sigma, f64::max);
-        let goal_n = (count + 2 + count / 20).min(n_found + s);
-        let sigma = if u > 0.0 && n_found > 0 {
-            u * ((goal_n as f64 + 0.5) / n_found as f64).powf(2.0 / 3.0)
-        } else {
-            2.0 * top.sigma.abs().max(f64::MIN_POSITIVE)
-        };
-        let sigma = sigma.max(u + 1e-6 * u.abs()).max(top.sigma.abs() * 1e-3);
-        let (nu, _) = self.checkpoint(sigma)?;
-        if nu == top.nu && nu == self.found_below(sigma) && nu < count {
-            // Nothing new in (top, σ]: the next checkpoint doubles the reach.
-            let sigma2 = 2.0 * sigma;
-            self.checkpoint(sigma2)?;
-        }
-        Ok(())
     }
 
     /// One Lanczos run at the factor's shift, locked against all accepted modes; accepts

@@ -213,7 +213,13 @@ pub(crate) fn run(
         let mut mw = Mat::<f64>::zeros(n, b0);
         ctx.m_times(w.as_ref(), mw.as_mut());
         ctx.orthogonalize(&mut w, &mut mw, v.as_ref().subcols(0, 0));
-        orthonormalize(&mut w, &mut mw, v.as_ref().subcols(0, 0), &mut ctx, &mut rng)?;
+        orthonormalize(
+            &mut w,
+            &mut mw,
+            v.as_ref().subcols(0, 0),
+            &mut ctx,
+            &mut rng,
+        )?;
         v.as_mut().subcols_mut(0, b0).copy_from(&w);
         mw
     };
@@ -251,7 +257,13 @@ pub(crate) fn run(
         let b_next = bj.min(max_basis - q);
         let full = b_next == 0;
         let b_j = if !full {
-            let r = orthonormalize(&mut w, &mut mw, v.as_ref().subcols(0, q), &mut ctx, &mut rng)?;
+            let r = orthonormalize(
+                &mut w,
+                &mut mw,
+                v.as_ref().subcols(0, q),
+                &mut ctx,
+                &mut rng,
+            )?;
             // r: bj × bj with W_old = W_new r. Keep the first b_next new columns only when the
             // basis is about to be full (the rest of the coupling is then lost, which only
             // weakens the residual bound; the final block's residuals stay exact below).
@@ -367,7 +379,9 @@ fn residual_coupling(
     let s = evd.S().column_vector();
     let u = evd.U();
     // b with bᵀ b = G: take Λ^{1/2} Uᵀ.
-    Ok(Mat::from_fn(bj, bj, |rr, c| s[rr].max(0.0).sqrt() * u[(c, rr)]))
+    Ok(Mat::from_fn(bj, bj, |rr, c| {
+        s[rr].max(0.0).sqrt() * u[(c, rr)]
+    }))
 }
 
 /// The Ritz values θ, vectors S of T, and the residual bounds ‖B_j S[last block, i]‖.

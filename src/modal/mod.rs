@@ -3,8 +3,8 @@
 
 pub mod eigen;
 pub(crate) mod lanczos;
-pub mod participation;
 pub mod ordering;
+pub mod participation;
 pub mod shift;
 mod spmm;
 

@@ -34,9 +34,7 @@ pub(crate) fn nested_dissection(
     }
     let rows = |j: usize| -> &[usize] {
         let start = a.col_ptr()[j];
-        let len = a
-            .col_nnz()
-            .map_or(a.col_ptr()[j + 1] - start, |nz| nz[j]);
+        let len = a.col_nnz().map_or(a.col_ptr()[j + 1] - start, |nz| nz[j]);
         &a.row_idx()[start..start + len]
     };
     // Supervariables: runs of consecutive columns with identical row patterns.

@@ -78,7 +78,9 @@ pub(crate) fn sym_times(
                 .enumerate()
                 .for_each(rows);
         } else {
-            ot.chunks_mut(ROWS_PER_TASK * PANEL).enumerate().for_each(rows);
+            ot.chunks_mut(ROWS_PER_TASK * PANEL)
+                .enumerate()
+                .for_each(rows);
         }
         for c in 0..w {
             for i in 0..n {
@@ -103,7 +105,9 @@ mod tests {
         let mut trips = Vec::new();
         let mut seed = 12345u64;
         let mut rnd = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (seed >> 33) as f64 / (1u64 << 31) as f64
         };
         for i in 0..n {
@@ -118,7 +122,14 @@ mod tests {
         let a = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &trips).unwrap();
         let x = Mat::<f64>::from_fn(n, 37, |_, _| rnd() - 0.5);
         let mut want = Mat::<f64>::zeros(n, 37);
-        sparse_dense_matmul(want.as_mut(), Accum::Replace, a.as_ref(), x.as_ref(), 1.0, Par::Seq);
+        sparse_dense_matmul(
+            want.as_mut(),
+            Accum::Replace,
+            a.as_ref(),
+            x.as_ref(),
+            1.0,
+            Par::Seq,
+        );
         for par in [Par::Seq, Par::rayon(2)] {
             let mut got = Mat::<f64>::zeros(n, 37);
             sym_times(a.as_ref(), x.as_ref(), got.as_mut(), par);
