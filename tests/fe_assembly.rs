@@ -173,7 +173,7 @@ fn linear(x: [f64; 3]) -> [f64; 3] {
 }
 
 fn check_strain_at_points<S: Shape<N>, const N: usize>(mesh: &TetMesh, name: &str) {
-    let rules = ElementRules::default_for(mesh.order);
+    let rules = ElementRules::default_for(mesh.order());
     let u = nodal(mesh, linear);
     for e in 0..mesh.n_elements() {
         let x = mesh.element_coords::<N>(e);
@@ -211,7 +211,7 @@ fn patch_test_constant_strain_and_consistent_boundary_tractions() {
             cube(2, ElementOrder::Tet10, interior_curve(0.06)),
         ),
     ] {
-        match mesh.order {
+        match mesh.order() {
             ElementOrder::Tet4 => check_strain_at_points::<Tet4, 4>(&mesh, name),
             ElementOrder::Tet10 => check_strain_at_points::<Tet10, 10>(&mesh, name),
         }
@@ -222,11 +222,11 @@ fn patch_test_constant_strain_and_consistent_boundary_tractions() {
         // Tri3 — area/3 per vertex; Tri6 — 0 per vertex, area/3 per midside node.
         let mut want = vec![0.0; f.len()];
         for face in boundary_faces(&mesh) {
-            let x: Vec<[f64; 3]> = face.iter().map(|&n| mesh.nodes[n]).collect();
+            let x: Vec<[f64; 3]> = face.iter().map(|&n| mesh.nodes()[n]).collect();
             let (e1, e2) = (sub(x[1], x[0]), sub(x[2], x[0]));
             let an = cross(e1, e2).map(|c| 0.5 * c); // area × outward normal
             let t: [f64; 3] = std::array::from_fn(|i| (0..3).map(|j| sigma[i][j] * an[j]).sum());
-            let (nodes, share): (&[usize], f64) = match mesh.order {
+            let (nodes, share): (&[usize], f64) = match mesh.order() {
                 ElementOrder::Tet4 => (&face[..3], 1.0 / 3.0),
                 ElementOrder::Tet10 => (&face[3..], 1.0 / 3.0),
             };
@@ -452,7 +452,7 @@ fn dofmap_numbering_inverse_and_fixed_sets() {
 
 #[test]
 fn bad_inputs_give_named_errors() {
-    let mut mesh = cube(2, ElementOrder::Tet4, straight);
+    let mesh = cube(2, ElementOrder::Tet4, straight);
     let dm = DofMap::all_free(mesh.n_nodes());
     // Invalid materials name the parameter.
     let good = tissue();
@@ -530,8 +530,9 @@ fn bad_inputs_give_named_errors() {
         assert!(assemble_reference_triplets(&mesh, &mat, &dm).is_err());
     }
     // Inverted element: swap two vertices of element 5.
-    let c = &mut mesh.elements[5 * 4..5 * 4 + 4];
-    c.swap(0, 1);
+    let mut conn = mesh.elements().to_vec();
+    conn.swap(5 * 4, 5 * 4 + 1);
+    let mesh = TetMesh::new(mesh.nodes().to_vec(), mesh.order(), conn).unwrap();
     match AssemblyPlan::new(&mesh, &dm) {
         Err(FeError::BadJacobian {
             element: 5, det_j, ..
@@ -586,8 +587,10 @@ fn bad_inputs_give_named_errors() {
         "{err}"
     );
     // A free node in no element.
-    let mut m4 = cube(1, ElementOrder::Tet4, straight);
-    m4.nodes.push([5.0, 5.0, 5.0]);
+    let c4 = cube(1, ElementOrder::Tet4, straight);
+    let mut nodes = c4.nodes().to_vec();
+    nodes.push([5.0, 5.0, 5.0]);
+    let m4 = TetMesh::new(nodes, ElementOrder::Tet4, c4.elements().to_vec()).unwrap();
     let orphan = m4.n_nodes() - 1;
     let err = AssemblyPlan::new(&m4, &DofMap::all_free(m4.n_nodes())).unwrap_err();
     assert!(

@@ -79,8 +79,8 @@ fn mesh_box_with_cavity_and_errors_name_the_parameter_or_file() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let m = read_msh(&out).unwrap();
-    assert_eq!(m.order, ElementOrder::Tet4);
-    assert!(!m.face_sets["cavity"].is_empty());
+    assert_eq!(m.order(), ElementOrder::Tet4);
+    assert!(!m.face_sets()["cavity"].is_empty());
 
     let o = modalflex(&[
         "mesh",

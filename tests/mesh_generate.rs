@@ -33,7 +33,7 @@ fn both_orders() -> Vec<TetMesh> {
 
 /// Unnormalised outward normal of the straight triangle through the first three face nodes.
 fn normal(m: &TetMesh, f: &[usize]) -> [f64; 3] {
-    let [a, b, c] = [m.nodes[f[0]], m.nodes[f[1]], m.nodes[f[2]]];
+    let [a, b, c] = [m.nodes()[f[0]], m.nodes()[f[1]], m.nodes()[f[2]]];
     let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
     let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
     [
@@ -76,7 +76,7 @@ fn min_tet10_jacobian_ratio(m: &TetMesh) -> f64 {
             }
             let mut j = [[0.0; 3]; 3];
             for (i, &node) in conn.iter().enumerate() {
-                for (row, x) in j.iter_mut().zip(m.nodes[node]) {
+                for (row, x) in j.iter_mut().zip(m.nodes()[node]) {
                     for k in 0..3 {
                         row[k] += x * dn[i][k];
                     }
@@ -92,7 +92,7 @@ fn min_tet10_jacobian_ratio(m: &TetMesh) -> f64 {
 }
 
 fn centroid(m: &TetMesh, f: &[usize]) -> [f64; 3] {
-    std::array::from_fn(|a| (0..3).map(|i| m.nodes[f[i]][a]).sum::<f64>() / 3.0)
+    std::array::from_fn(|a| (0..3).map(|i| m.nodes()[f[i]][a]).sum::<f64>() / 3.0)
 }
 
 #[test]
@@ -106,7 +106,7 @@ fn tube_sets_hold_exactly_the_surface_nodes() {
                 .collect::<HashSet<_>>()
         };
         let (bore, outer, ends) = (set("bore"), set("outer"), set("ends"));
-        for (i, &p) in m.nodes.iter().enumerate() {
+        for (i, &p) in m.nodes().iter().enumerate() {
             let r = radius(p);
             assert_eq!(
                 bore.contains(&i),
@@ -127,19 +127,19 @@ fn tube_sets_hold_exactly_the_surface_nodes() {
             assert!(r > ID / 2.0 - 1e-12 && r < OD / 2.0 + 1e-12);
         }
         assert!(!bore.is_empty() && !outer.is_empty() && !ends.is_empty());
-        assert_eq!(m.node_sets["volume"], (0..m.n_nodes()).collect::<Vec<_>>());
+        assert_eq!(m.node_sets()["volume"], (0..m.n_nodes()).collect::<Vec<_>>());
         assert_eq!(
-            m.element_sets["volume"],
+            m.element_sets()["volume"],
             (0..m.n_elements()).collect::<Vec<_>>()
         );
         // The face sets tile the whole boundary, each face once.
-        let npf = m.order.nodes_per_face();
-        let n_faces: usize = m.face_sets.values().map(|f| f.len() / npf).sum();
+        let npf = m.order().nodes_per_face();
+        let n_faces: usize = m.face_sets().values().map(|f| f.len() / npf).sum();
         assert_eq!(n_faces, m.boundary_faces().len());
-        let d = tube_divisions(&spec(m.order, 0.003)).unwrap();
-        assert_eq!(m.face_sets["bore"].len() / npf, 2 * d.n_theta * d.n_axial);
+        let d = tube_divisions(&spec(m.order(), 0.003)).unwrap();
+        assert_eq!(m.face_sets()["bore"].len() / npf, 2 * d.n_theta * d.n_axial);
         assert_eq!(
-            m.face_sets["ends"].len() / npf,
+            m.face_sets()["ends"].len() / npf,
             2 * 2 * d.n_theta * d.n_radial
         );
     }
@@ -161,7 +161,7 @@ fn tube_elements_are_positive_and_midside_nodes_sit_on_edges_and_cylinders() {
     let mut n_arcs = 0;
     for conn in m.element_iter() {
         for (k, [a, b]) in TET10_EDGES.iter().enumerate() {
-            let (pa, pb, pm) = (m.nodes[conn[*a]], m.nodes[conn[*b]], m.nodes[conn[4 + k]]);
+            let (pa, pb, pm) = (m.nodes()[conn[*a]], m.nodes()[conn[*b]], m.nodes()[conn[4 + k]]);
             let dist = |p: [f64; 3], q: [f64; 3]| {
                 (0..3).map(|i| (p[i] - q[i]).powi(2)).sum::<f64>().sqrt()
             };
@@ -186,9 +186,9 @@ fn tube_elements_are_positive_and_midside_nodes_sit_on_edges_and_cylinders() {
     assert!(min_tet10_jacobian_ratio(&m) > 0.5);
     // Midside nodes of boundary faces lie exactly on their cylinder.
     for (name, r0) in [("bore", ID / 2.0), ("outer", OD / 2.0)] {
-        for f in m.face_sets[name].chunks_exact(6) {
+        for f in m.face_sets()[name].chunks_exact(6) {
             for &n in f {
-                assert!((radius(m.nodes[n]) - r0).abs() < 1e-15, "{name} node {n}");
+                assert!((radius(m.nodes()[n]) - r0).abs() < 1e-15, "{name} node {n}");
             }
         }
     }
@@ -220,7 +220,7 @@ fn tube_vertex_volume_is_that_of_the_inscribed_polygonal_tube() {
 #[test]
 fn tube_has_exact_rotational_symmetry() {
     for m in both_orders() {
-        let n = tube_divisions(&spec(m.order, 0.003)).unwrap().n_theta;
+        let n = tube_divisions(&spec(m.order(), 0.003)).unwrap().n_theta;
         let key = |p: [f64; 3]| {
             [
                 (p[0] * 1e9).round() as i64,
@@ -229,7 +229,7 @@ fn tube_has_exact_rotational_symmetry() {
             ]
         };
         let lookup: HashMap<[i64; 3], usize> = m
-            .nodes
+            .nodes()
             .iter()
             .enumerate()
             .map(|(i, &p)| (key(p), i))
@@ -237,13 +237,13 @@ fn tube_has_exact_rotational_symmetry() {
         assert_eq!(lookup.len(), m.n_nodes(), "distinct nodes");
         let (s, c) = (2.0 * PI / n as f64).sin_cos();
         let image: Vec<usize> = m
-            .nodes
+            .nodes()
             .iter()
             .map(|p| {
                 let q = [c * p[0] - s * p[1], s * p[0] + c * p[1], p[2]];
                 let j = *lookup.get(&key(q)).expect("rotated node is a node");
                 let d = (0..3)
-                    .map(|a| (m.nodes[j][a] - q[a]).abs())
+                    .map(|a| (m.nodes()[j][a] - q[a]).abs())
                     .fold(0.0, f64::max);
                 assert!(d < 1e-15, "rotated node off by {d}");
                 j
@@ -256,7 +256,7 @@ fn tube_has_exact_rotational_symmetry() {
             assert!(elements.contains(&rotated));
         }
         for name in ["bore", "outer", "ends"] {
-            let set: HashSet<usize> = m.node_sets[name].iter().copied().collect();
+            let set: HashSet<usize> = m.node_sets()[name].iter().copied().collect();
             assert!(set.iter().all(|k| set.contains(&image[*k])), "{name}");
         }
     }
@@ -265,16 +265,16 @@ fn tube_has_exact_rotational_symmetry() {
 #[test]
 fn tube_face_normals_point_out_of_the_body() {
     for m in both_orders() {
-        let npf = m.order.nodes_per_face();
+        let npf = m.order().nodes_per_face();
         for (name, sign) in [("bore", -1.0), ("outer", 1.0)] {
-            for f in m.face_sets[name].chunks_exact(npf) {
+            for f in m.face_sets()[name].chunks_exact(npf) {
                 let (nv, c) = (normal(&m, f), centroid(&m, f));
                 let radial = (nv[0] * c[0] + nv[1] * c[1]) / radius(c);
                 let len = (nv[0].powi(2) + nv[1].powi(2) + nv[2].powi(2)).sqrt();
                 assert!(sign * radial > 0.9 * len, "{name} face {f:?}");
             }
         }
-        for f in m.face_sets["ends"].chunks_exact(npf) {
+        for f in m.face_sets()["ends"].chunks_exact(npf) {
             let (nv, c) = (normal(&m, f), centroid(&m, f));
             let want = if c[2] == 0.0 { -1.0 } else { 1.0 };
             assert!(want * nv[2] > 0.0 && nv[0].abs() + nv[1].abs() < 1e-20);
@@ -308,8 +308,8 @@ fn box_faces_volume_and_midside_nodes_are_exact() {
             for (side, name) in names.iter().enumerate() {
                 let plane = if side == 0 { 0.0 } else { l[axis] };
                 let mut area = 0.0;
-                for f in m.face_sets[*name].chunks_exact(npf) {
-                    assert!(f.iter().all(|&n| m.nodes[n][axis] == plane), "{name}");
+                for f in m.face_sets()[*name].chunks_exact(npf) {
+                    assert!(f.iter().all(|&n| m.nodes()[n][axis] == plane), "{name}");
                     let nv = normal(&m, f);
                     let outward = if side == 0 { -nv[axis] } else { nv[axis] };
                     assert!(outward > 0.0, "{name} face normal");
@@ -318,11 +318,11 @@ fn box_faces_volume_and_midside_nodes_are_exact() {
                 }
                 let want = l[(axis + 1) % 3] * l[(axis + 2) % 3];
                 assert!((area - want).abs() < 1e-13 * want, "{name} area {area}");
-                for (i, p) in m.nodes.iter().enumerate() {
+                for (i, p) in m.nodes().iter().enumerate() {
                     let on = p[axis] == plane;
                     assert_eq!(
                         on,
-                        m.node_sets[*name].binary_search(&i).is_ok(),
+                        m.node_sets()[*name].binary_search(&i).is_ok(),
                         "{name} {i}"
                     );
                 }
@@ -412,19 +412,19 @@ fn box_with_cavity_has_exact_volume_and_cavity_walls() {
             let want = 0.08 * 0.06 * 0.03 - (0..3).map(|a| hi[a] - lo[a]).product::<f64>();
             assert!((v - want).abs() < 1e-12 * want, "{v} vs {want}");
             let npf = order.nodes_per_face();
-            let n_faces: usize = m.face_sets.values().map(|f| f.len() / npf).sum();
+            let n_faces: usize = m.face_sets().values().map(|f| f.len() / npf).sum();
             assert_eq!(n_faces, m.boundary_faces().len());
             // Cavity wall faces lie on a cavity plane, inside the cavity's extent, and their
             // normals point into the cavity (out of the body).
             let mut area = 0.0;
-            for f in m.face_sets["cavity"].chunks_exact(npf) {
+            for f in m.face_sets()["cavity"].chunks_exact(npf) {
                 let c = centroid(&m, f);
                 let nv = normal(&m, f);
                 let axis = (0..3)
                     .max_by(|&a, &b| nv[a].abs().total_cmp(&nv[b].abs()))
                     .unwrap();
-                let on_lo = f.iter().all(|&n| m.nodes[n][axis] == lo[axis]);
-                let on_hi = f.iter().all(|&n| m.nodes[n][axis] == hi[axis]);
+                let on_lo = f.iter().all(|&n| m.nodes()[n][axis] == lo[axis]);
+                let on_hi = f.iter().all(|&n| m.nodes()[n][axis] == hi[axis]);
                 assert!(on_lo || on_hi, "cavity face off the cavity planes");
                 assert!((0..3).all(|a| c[a] > lo[a] - 1e-12 && c[a] < hi[a] + 1e-12));
                 assert!(if on_lo {

@@ -36,42 +36,42 @@ fn small_box(order: ElementOrder) -> TetMesh {
 
 /// Field-by-field comparison with short failure messages (the meshes are large).
 fn assert_same(a: &TetMesh, b: &TetMesh, what: &str) {
-    assert_eq!(a.order, b.order, "{what}: order");
+    assert_eq!(a.order(), b.order(), "{what}: order");
     assert_eq!(a.n_nodes(), b.n_nodes(), "{what}: node count");
-    if let Some(i) = (0..a.n_nodes()).find(|&i| a.nodes[i] != b.nodes[i]) {
-        panic!("{what}: node {i}: {:?} vs {:?}", a.nodes[i], b.nodes[i]);
+    if let Some(i) = (0..a.n_nodes()).find(|&i| a.nodes()[i] != b.nodes()[i]) {
+        panic!("{what}: node {i}: {:?} vs {:?}", a.nodes()[i], b.nodes()[i]);
     }
-    assert!(a.elements == b.elements, "{what}: connectivity differs");
+    assert!(a.elements() == b.elements(), "{what}: connectivity differs");
     let keys =
         |m: &std::collections::BTreeMap<String, Vec<usize>>| m.keys().cloned().collect::<Vec<_>>();
     assert_eq!(
-        keys(&a.node_sets),
-        keys(&b.node_sets),
+        keys(&a.node_sets()),
+        keys(&b.node_sets()),
         "{what}: node set names"
     );
     assert_eq!(
-        keys(&a.face_sets),
-        keys(&b.face_sets),
+        keys(&a.face_sets()),
+        keys(&b.face_sets()),
         "{what}: face set names"
     );
     assert_eq!(
-        keys(&a.element_sets),
-        keys(&b.element_sets),
+        keys(&a.element_sets()),
+        keys(&b.element_sets()),
         "{what}: element set names"
     );
-    for (k, v) in &a.node_sets {
+    for (k, v) in a.node_sets() {
         assert!(
-            *v == b.node_sets[k],
+            *v == b.node_sets()[k],
             "{what}: node set {k}: {} vs {} nodes",
             v.len(),
-            b.node_sets[k].len()
+            b.node_sets()[k].len()
         );
     }
-    for (k, v) in &a.face_sets {
-        assert!(*v == b.face_sets[k], "{what}: face set {k} differs");
+    for (k, v) in a.face_sets() {
+        assert!(*v == b.face_sets()[k], "{what}: face set {k} differs");
     }
-    for (k, v) in &a.element_sets {
-        assert!(*v == b.element_sets[k], "{what}: element set {k} differs");
+    for (k, v) in a.element_sets() {
+        assert!(*v == b.element_sets()[k], "{what}: element set {k} differs");
     }
     assert!(a == b);
 }
@@ -109,7 +109,7 @@ fn write_then_read_gives_the_same_mesh_in_both_formats() {
                 t.len() == 4 && t[0] == "0" && t[2] == "15"
             };
             assert!(!text41.lines().any(point_block), "point elements written");
-            let n_groups = mesh.face_sets.len() + mesh.element_sets.len();
+            let n_groups = mesh.face_sets().len() + mesh.element_sets().len();
             assert!(text41.contains(&format!("$PhysicalNames\n{n_groups}\n")));
         }
     }
@@ -119,16 +119,16 @@ fn write_then_read_gives_the_same_mesh_in_both_formats() {
 fn node_only_and_overlapping_sets_round_trip() {
     let mut mesh = small_tube(ElementOrder::Tet10);
     let n_el = mesh.n_elements();
-    mesh.element_sets
-        .insert("half".into(), (0..n_el / 2).collect());
+    mesh.insert_element_set("half", (0..n_el / 2).collect())
+        .unwrap();
     // Reading gives every volume group a node set too; here it is a different one, which the
     // writer must then store as a point group.
     mesh.insert_node_set("half", vec![7]);
     mesh.insert_node_set("patch", vec![3, 1, 4, 1, 5, 9, 26]);
     // A node set that differs from the face set of the same name must survive too.
-    let mut ends = mesh.node_sets["ends"].clone();
+    let mut ends = mesh.node_sets()["ends"].clone();
     ends.pop();
-    mesh.node_sets.insert("ends".into(), ends);
+    mesh.insert_node_set("ends", ends);
     mesh.insert_node_set("empty", vec![]);
     for v22 in [false, true] {
         let (m, _) = write_read(&mesh, v22);
@@ -139,7 +139,7 @@ fn node_only_and_overlapping_sets_round_trip() {
 #[test]
 fn writer_refuses_elements_outside_every_element_set() {
     let mut mesh = small_box(ElementOrder::Tet4);
-    mesh.element_sets.insert("volume".into(), vec![0, 1, 2]);
+    mesh.insert_element_set("volume", vec![0, 1, 2]).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("m.msh");
     let e = write_msh41(&mesh, &p).unwrap_err().to_string();
@@ -196,23 +196,23 @@ fn real_gmsh_tet10_files_read_identically_and_are_valid() {
     // Gmsh orients the bore triangles by the cylinder's parametrisation, i.e. into the body.
     assert!(r41.flipped_faces > 0);
     let m = m41;
-    assert_eq!(m.order, ElementOrder::Tet10);
+    assert_eq!(m.order(), ElementOrder::Tet10);
     assert!(m.n_elements() > 100);
     check_orientation(&m).unwrap();
     check_midside_nodes(&m, 0.25).unwrap();
-    let names: Vec<&str> = m.node_sets.keys().map(|s| s.as_str()).collect();
+    let names: Vec<&str> = m.node_sets().keys().map(|s| s.as_str()).collect();
     assert_eq!(names, ["bore", "ends", "outer", "volume"]);
-    assert_eq!(m.element_sets["volume"].len(), m.n_elements());
-    assert_eq!(m.node_sets["volume"].len(), m.n_nodes());
+    assert_eq!(m.element_sets()["volume"].len(), m.n_elements());
+    assert_eq!(m.node_sets()["volume"].len(), m.n_nodes());
     // Gmsh puts the midside nodes of curved boundary edges on the true cylinders.
     for (name, r0) in [("bore", 0.004), ("outer", 0.009)] {
-        assert!(!m.face_sets[name].is_empty());
-        for &n in &m.node_sets[name] {
-            assert!((radius(m.nodes[n]) - r0).abs() < 1e-9, "{name} node {n}");
+        assert!(!m.face_sets()[name].is_empty());
+        for &n in &m.node_sets()[name] {
+            assert!((radius(m.nodes()[n]) - r0).abs() < 1e-9, "{name} node {n}");
         }
     }
-    for &n in &m.node_sets["ends"] {
-        let z = m.nodes[n][2];
+    for &n in &m.node_sets()["ends"] {
+        let z = m.nodes()[n][2];
         assert!(
             z.abs() < 1e-12 || (z - 0.025).abs() < 1e-12,
             "ends node {n}: z = {z}"
@@ -224,9 +224,9 @@ fn real_gmsh_tet10_files_read_identically_and_are_valid() {
         .into_iter()
         .map(|(e, f)| m.face_nodes(e, f))
         .collect();
-    let n_set_faces: usize = m.face_sets.values().map(|f| f.len() / 6).sum();
+    let n_set_faces: usize = m.face_sets().values().map(|f| f.len() / 6).sum();
     assert_eq!(n_set_faces, boundary.len());
-    for faces in m.face_sets.values() {
+    for faces in m.face_sets().values() {
         for f in faces.chunks_exact(6) {
             // Same face up to a cyclic rotation of its Tri6 node list.
             let rot = |k: usize| -> Vec<usize> {
@@ -297,10 +297,10 @@ fn replace_line(text: &str, line: usize, new: &str) -> String {
 fn the_minimal_file_reads() {
     let (m, r) = parse_msh(TET4_41, "ok.msh").unwrap();
     assert_eq!(
-        (m.n_nodes(), m.n_elements(), m.order),
+        (m.n_nodes(), m.n_elements(), m.order()),
         (4, 1, ElementOrder::Tet4)
     );
-    assert!(m.node_sets.is_empty() && r.skipped.is_empty());
+    assert!(m.node_sets().is_empty() && r.skipped.is_empty());
 }
 
 #[test]
@@ -419,7 +419,7 @@ fn mixed_tet4_and_tet10_is_refused() {
         .replace("$Elements\n2\n", "$Elements\n1\n")
         .replace("2 4 0 1 2 3 4\n", "");
     let (m, _) = parse_msh(&ok, "ok.msh").unwrap();
-    assert_eq!(m.order, ElementOrder::Tet10);
+    assert_eq!(m.order(), ElementOrder::Tet10);
     check_midside_nodes(&m, 1e-12).unwrap();
 }
 
@@ -449,8 +449,8 @@ fn skipped_types_are_counted_and_unnamed_groups_get_names() {
     assert_eq!(r.skipped.get(&15), Some(&1));
     assert_eq!(r.unused_nodes, 1);
     assert_eq!(m.n_nodes(), 4);
-    assert_eq!(m.face_sets["surface_7"], vec![0, 2, 1]);
-    assert_eq!(m.node_sets["surface_7"], vec![0, 1, 2]);
+    assert_eq!(m.face_sets()["surface_7"], vec![0, 2, 1]);
+    assert_eq!(m.node_sets()["surface_7"], vec![0, 1, 2]);
 }
 
 /// Deletes and damages every line of valid files: the parser must return (Ok or Err), never

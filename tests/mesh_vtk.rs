@@ -38,7 +38,7 @@ fn tet10_vtu_has_right_counts_types_and_node_order() {
     let m = mesh(ElementOrder::Tet10);
     let n = m.n_nodes();
     let disp: Vec<f64> = m
-        .nodes
+        .nodes()
         .iter()
         .flat_map(|p| [p[1], -p[0], 0.5 * p[2]])
         .collect();
@@ -64,7 +64,7 @@ fn tet10_vtu_has_right_counts_types_and_node_order() {
 
     let points = array(&text, "Points");
     assert_eq!(points.len(), 3 * n);
-    let flat: Vec<f64> = m.nodes.iter().flatten().copied().collect();
+    let flat: Vec<f64> = m.nodes().iter().flatten().copied().collect();
     assert_eq!(points, flat, "coordinates to full precision");
     assert_eq!(array(&text, "mode 1 &lt;x&amp;y&gt;"), disp);
     assert_eq!(array(&text, "index"), temp);
@@ -105,7 +105,7 @@ fn tet4_vtu_uses_vtk_tetra() {
     let conn = array(&text, "connectivity");
     assert_eq!(
         conn,
-        m.elements.iter().map(|&c| c as f64).collect::<Vec<_>>()
+        m.elements().iter().map(|&c| c as f64).collect::<Vec<_>>()
     );
 }
 

@@ -33,7 +33,7 @@ fn steel_tube(length: f64, size: f64, order: ElementOrder) -> TetMesh {
 /// Clamps the nodes on z = 0 (the tube's `ends` set holds both ends).
 fn clamp_base(mesh: &TetMesh) -> DofMap {
     let base: Vec<usize> = (0..mesh.n_nodes())
-        .filter(|&i| mesh.nodes[i][2].abs() < 1e-9)
+        .filter(|&i| mesh.nodes()[i][2].abs() < 1e-9)
         .collect();
     assert!(!base.is_empty());
     DofMap::fixing_nodes(mesh.n_nodes(), &base).unwrap()
@@ -55,7 +55,7 @@ fn torsional_fraction(mesh: &TetMesh, dm: &DofMap, modes: &Modes, j: usize) -> f
     let col: Vec<f64> = modes.shapes.col(j).iter().copied().collect();
     let full = dm.to_full(&col).unwrap();
     let (mut tang, mut all) = (0.0, 0.0);
-    for (i, p) in mesh.nodes.iter().enumerate() {
+    for (i, p) in mesh.nodes().iter().enumerate() {
         let r = (p[0] * p[0] + p[1] * p[1]).sqrt();
         let u = [full[3 * i], full[3 * i + 1], full[3 * i + 2]];
         let ut = (-p[1] * u[0] + p[0] * u[1]) / r;
@@ -302,18 +302,18 @@ fn shipped(name: &str) -> PathBuf {
 fn msh22_and_msh41_of_one_gmsh_mesh_give_identical_k_and_m() {
     let a = read_msh(&shipped("gmsh-tube-o2-v41.msh")).unwrap();
     let b = read_msh(&shipped("gmsh-tube-o2-v22.msh")).unwrap();
-    assert_eq!(a.order, ElementOrder::Tet10);
+    assert_eq!(a.order(), ElementOrder::Tet10);
     // Gmsh's curved (isoparametric) Tet10 and ours: det J > 0 at every quadrature point of
     // the stiffness and mass rules, in every element.
     for mesh in [&a, &b] {
-        check_jacobians(mesh, &ElementRules::default_for(mesh.order)).unwrap();
+        check_jacobians(mesh, &ElementRules::default_for(mesh.order())).unwrap();
     }
     for name in ["middle-phalanx-tet10.msh", "proximal-phalanx-tet10.msh"] {
         let m = read_msh(&shipped(name)).unwrap();
-        check_jacobians(&m, &ElementRules::default_for(m.order)).unwrap();
+        check_jacobians(&m, &ElementRules::default_for(m.order())).unwrap();
     }
     let mat = Material::new(1e6, 0.45, 1050.0).unwrap();
-    let names: Vec<String> = a.node_sets.keys().cloned().collect();
+    let names: Vec<String> = a.node_sets().keys().cloned().collect();
     assert!(names.iter().any(|s| s == "bore"), "{names:?}");
     let (ka, ma) = assemble(&a, &mat, &DofMap::fixing_sets(&a, &["bore"]).unwrap()).unwrap();
     let (kb, mb) = assemble(&b, &mat, &DofMap::fixing_sets(&b, &["bore"]).unwrap()).unwrap();

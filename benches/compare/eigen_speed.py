@@ -151,7 +151,7 @@ def main():
             rc, wall, rss = run_child(base + ["--json", str(out)], env)
             mf = json.load(open(out))
             rec = {"load": l0, "modalflex_eigen_s": mf["timing_s"]["eigen"], "modalflex_wall_s": wall,
-                   "modalflex_rss_mib": rss, "modalflex_time_split": mf["eigen"]["time"],
+                   "modalflex_rss_mib": rss, "modalflex_time_split": mf["eigen"].get("time"),
                    "modalflex_factorizations": mf["eigen"]["factorizations"],
                    "modalflex_factor_values": mf["eigen"]["factor_values"]}
             if not a.no_eigsh:

@@ -37,6 +37,9 @@ fn check_band(f_lo: f64, f_hi: f64, fs: f64) -> Result<()> {
     Ok(())
 }
 
+/// Largest number of multisine lines accepted.
+pub const MAX_LINES: usize = 1_000_000;
+
 /// Multisine a(t) = A Σ_k cos(2π f_k t + φ_k) with f_k = `f_start_hz` + k·`f_step_hz` up to
 /// `f_stop_hz`, Schroeder phases φ_k = −π k(k+1)/N (k = 0…N−1, low crest factor), scaled to
 /// the RMS `rms` (unit of the signal, e.g. m/s²). Leakage-free when the duration is a multiple
@@ -56,7 +59,14 @@ pub fn multisine(
             "frequency step ({f_step_hz} Hz) must be positive and rms ({rms}) non-negative"
         )));
     }
-    let lines = ((f_stop_hz - f_start_hz) / f_step_hz + 1e-9).floor() as usize + 1;
+    // Count in floating point first: a tiny step makes the ratio overflow usize.
+    let lines = ((f_stop_hz - f_start_hz) / f_step_hz + 1e-9).floor() + 1.0;
+    if !(lines.is_finite() && lines <= MAX_LINES as f64) {
+        return Err(BiodynError::InvalidInput(format!(
+            "frequency step ({f_step_hz} Hz) gives {lines:e} lines from {f_start_hz} to {f_stop_hz} Hz; at most {MAX_LINES}"
+        )));
+    }
+    let lines = lines as usize;
     // Each unit cosine contributes 1/2 to the mean square.
     let amp = rms / (lines as f64 / 2.0).sqrt();
     let mut x = vec![0.0; n];

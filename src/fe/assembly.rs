@@ -17,7 +17,8 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::element::{
-    BlockMatrix, ElementRules, Shape, Tet4, Tet10, element_mass, element_stiffness, element_volume,
+    BlockMatrix, ElementRules, Shape, Tet4, Tet10, check_mesh_element, element_mass,
+    element_stiffness,
 };
 use super::{FeError, Material};
 use crate::mesh::{ElementOrder, TetMesh};
@@ -271,18 +272,9 @@ impl AssemblyPlan {
         let ne = mesh.n_elements();
 
         // Geometry check first, deterministic: the lowest bad element is reported.
-        let bad = (0..ne).into_par_iter().find_map_first(|e| {
-            [&rules.stiffness, &rules.mass]
-                .into_iter()
-                .find_map(|rule| match mesh.order {
-                    ElementOrder::Tet4 => {
-                        element_volume::<Tet4, 4>(&mesh.element_coords::<4>(e), rule, e).err()
-                    }
-                    ElementOrder::Tet10 => {
-                        element_volume::<Tet10, 10>(&mesh.element_coords::<10>(e), rule, e).err()
-                    }
-                })
-        });
+        let bad = (0..ne)
+            .into_par_iter()
+            .find_map_first(|e| check_mesh_element(mesh, &rules, e).err());
         if let Some(err) = bad {
             return Err(err);
         }

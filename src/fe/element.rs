@@ -330,22 +330,63 @@ pub fn mesh_volume(mesh: &TetMesh) -> Result<f64, FeError> {
     (0..mesh.n_elements()).try_fold(0.0, |acc, e| Ok(acc + mesh_element_volume(mesh, e)?))
 }
 
-/// Checks det J > 0 at every stiffness and mass quadrature point of every element of `mesh`
-/// with the given rules; returns the first offending element as [`FeError::BadJacobian`].
-pub fn check_jacobians(mesh: &TetMesh, rules: &ElementRules) -> Result<(), FeError> {
-    for e in 0..mesh.n_elements() {
-        for rule in [&rules.stiffness, &rules.mass] {
-            match mesh.order {
-                ElementOrder::Tet4 => {
-                    element_volume::<Tet4, 4>(&mesh.element_coords::<4>(e), rule, e)?;
-                }
-                ElementOrder::Tet10 => {
-                    element_volume::<Tet10, 10>(&mesh.element_coords::<10>(e), rule, e)?;
-                }
+/// Reference coordinates of the ten Tet10 nodes (Gmsh order; the first four are Tet4's).
+fn reference_nodes() -> [[f64; 3]; 10] {
+    let v = [
+        [0.0, 0.0, 0.0],
+        [1.0, 0.0, 0.0],
+        [0.0, 1.0, 0.0],
+        [0.0, 0.0, 1.0],
+    ];
+    let mut x = [[0.0; 3]; 10];
+    x[..4].copy_from_slice(&v);
+    for (k, &[p, q]) in TET10_EDGES.iter().enumerate() {
+        for d in 0..3 {
+            x[4 + k][d] = 0.5 * (v[p][d] + v[q][d]);
+        }
+    }
+    x
+}
+
+/// Checks one element's geometry: det J > 0 at every stiffness and mass quadrature point and,
+/// for the curved Tet10, at its ten nodes too. det J of a Tet10 is a cubic polynomial, so an
+/// inverted corner (a midside node at 0.18 of its edge gives det J ≈ −0.2× the reference
+/// there) can hide between the quadrature points; the nodes are where it shows.
+pub fn check_element<S: Shape<N>, const N: usize>(
+    coords: &[[f64; 3]; N],
+    rules: &ElementRules,
+    element: usize,
+) -> Result<(), FeError> {
+    for rule in [&rules.stiffness, &rules.mass] {
+        element_volume::<S, N>(coords, rule, element)?;
+    }
+    if N > 4 {
+        for (node, xi) in reference_nodes().iter().enumerate().take(N) {
+            let det = det3(&jacobian(coords, &S::ref_gradients(*xi)));
+            if !(det > 0.0 && det.is_finite()) {
+                return Err(FeError::BadNodalJacobian {
+                    element,
+                    node,
+                    det_j: det,
+                });
             }
         }
     }
     Ok(())
+}
+
+/// [`check_element`] for element `e` of `mesh`.
+pub fn check_mesh_element(mesh: &TetMesh, rules: &ElementRules, e: usize) -> Result<(), FeError> {
+    match mesh.order() {
+        ElementOrder::Tet4 => check_element::<Tet4, 4>(&mesh.element_coords::<4>(e), rules, e),
+        ElementOrder::Tet10 => check_element::<Tet10, 10>(&mesh.element_coords::<10>(e), rules, e),
+    }
+}
+
+/// Checks every element of `mesh` ([`check_element`]); returns the lowest-numbered offending
+/// element as [`FeError::BadJacobian`] or [`FeError::BadNodalJacobian`].
+pub fn check_jacobians(mesh: &TetMesh, rules: &ElementRules) -> Result<(), FeError> {
+    (0..mesh.n_elements()).try_for_each(|e| check_mesh_element(mesh, rules, e))
 }
 
 #[cfg(test)]

@@ -38,6 +38,20 @@ pub enum FeError {
         /// The determinant found.
         det_j: f64,
     },
+    /// A curved element's Jacobian determinant is non-positive at one of its nodes (an
+    /// inverted region that the quadrature points may miss, e.g. a Tet10 midside node far off
+    /// its edge's middle).
+    #[error(
+        "element {element}: non-positive Jacobian determinant {det_j:e} at its local node {node} (inverted region; check the midside nodes)"
+    )]
+    BadNodalJacobian {
+        /// Zero-based element index.
+        element: usize,
+        /// Local node (0–3 vertices, 4–9 midside nodes in Gmsh order).
+        node: usize,
+        /// The determinant found.
+        det_j: f64,
+    },
     /// A node index given to a [`assembly::DofMap`] constructor does not exist.
     #[error("node {node} does not exist: the mesh has {n_nodes} nodes")]
     NodeOutOfRange {

@@ -152,20 +152,30 @@ pub fn tet10_midside_local(a: usize, b: usize) -> Option<usize> {
 }
 
 /// A tetrahedral mesh: node coordinates (m), Tet4 or Tet10 connectivity and named sets.
+///
+/// The fields are private so that the checks of [`TetMesh::new`] (connectivity length, node
+/// indices in range) cannot be bypassed; read through the accessors, add sets through the
+/// `insert_*` methods. Code outside the crate cannot reach them:
+///
+/// ```compile_fail
+/// let mut mesh = modalflex::mesh::TetMesh::new(
+///     vec![[0.0; 3]; 4], modalflex::mesh::ElementOrder::Tet4, vec![0, 1, 2, 3]).unwrap();
+/// mesh.elements.push(99); // a node that does not exist: refused at compile time
+/// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct TetMesh {
     /// Node coordinates in metres.
-    pub nodes: Vec<[f64; 3]>,
+    pub(crate) nodes: Vec<[f64; 3]>,
     /// Element order (Tet4 or Tet10).
-    pub order: ElementOrder,
+    pub(crate) order: ElementOrder,
     /// Flat connectivity, `order.nodes_per_element()` zero-based node indices per element.
-    pub elements: Vec<usize>,
+    pub(crate) elements: Vec<usize>,
     /// Named node sets: sorted, unique zero-based node indices.
-    pub node_sets: BTreeMap<String, Vec<usize>>,
+    pub(crate) node_sets: BTreeMap<String, Vec<usize>>,
     /// Named boundary face sets: flat Tri3/Tri6 connectivity (`order.nodes_per_face()` per face).
-    pub face_sets: BTreeMap<String, Vec<usize>>,
+    pub(crate) face_sets: BTreeMap<String, Vec<usize>>,
     /// Named element sets (e.g. Gmsh volume groups): sorted, unique element indices.
-    pub element_sets: BTreeMap<String, Vec<usize>>,
+    pub(crate) element_sets: BTreeMap<String, Vec<usize>>,
 }
 
 impl TetMesh {
@@ -289,6 +299,28 @@ impl TetMesh {
         nodes.sort_unstable();
         nodes.dedup();
         self.node_sets.insert(name.to_string(), nodes);
+    }
+
+    /// Adds (or replaces) an element set; indices are sorted and deduplicated and must name
+    /// existing elements.
+    pub fn insert_element_set(
+        &mut self,
+        name: &str,
+        mut elements: Vec<usize>,
+    ) -> Result<(), MeshError> {
+        elements.sort_unstable();
+        elements.dedup();
+        if let Some(&e) = elements.last().filter(|&&e| e >= self.n_elements()) {
+            return Err(MeshError::InvalidParameter {
+                name: format!("element set {name}"),
+                reason: format!(
+                    "element {e} does not exist (the mesh has {})",
+                    self.n_elements()
+                ),
+            });
+        }
+        self.element_sets.insert(name.to_string(), elements);
+        Ok(())
     }
 
     /// Adds (or replaces) a face set and the node set of its nodes under the same name.

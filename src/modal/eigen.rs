@@ -71,6 +71,22 @@ pub enum EigenError {
         /// The lowest of them (rad²/s²).
         lowest: f64,
     },
+    /// Consecutive Lanczos runs accepted no new mode while the inertia count still asks for
+    /// some: the walk makes no progress (e.g. eigenvalues closer together than the solver can
+    /// resolve, or a cutoff in rounding noise).
+    #[error(
+        "eigen solution stalled: {runs} Lanczos runs in a row found no new mode ({found} of {expected} found, lowest incomplete interval up to {below_hz:.6} Hz)"
+    )]
+    Stalled {
+        /// Runs without progress.
+        runs: usize,
+        /// Modes found so far.
+        found: usize,
+        /// Modes the inertia count asks for.
+        expected: usize,
+        /// Top of the lowest incomplete interval (Hz).
+        below_hz: f64,
+    },
     /// The inertia count disagrees with the modes found: some were missed.
     #[error(
         "completeness check failed: found {found} of {expected} modes below {below_hz:.6} Hz (inertia count); the Lanczos runs missed some"
@@ -84,6 +100,12 @@ pub enum EigenError {
         below_hz: f64,
     },
 }
+
+/// Eigenvalues closer than this (relative) form a cluster that `Lowest` never cuts.
+const CLUSTER_RTOL: f64 = 1e-6;
+
+/// Consecutive Lanczos runs that accept no mode before the walk gives up ([`EigenError::Stalled`]).
+const MAX_IDLE_RUNS: usize = 4;
 
 /// Which modes to compute.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -114,7 +136,10 @@ pub struct EigenOptions {
     /// Target number of new eigenvalues per Lanczos run when slicing (default 150); the
     /// Lanczos basis is sized from it (about 3 vectors per wanted mode).
     pub slice_modes: usize,
-    /// Convergence tolerance on the relative Ritz residual of θ = 1/(λ − σ) (default 1e-10).
+    /// Lanczos convergence tolerance: a Ritz pair (θ, s) of the shift-invert operator counts as
+    /// converged when its residual bound ‖B_j s_last‖ is below `tol`·|θ|, θ = 1/(λ − σ)
+    /// (default 1e-10). It is a bound on the operator's residual, not on ‖Kφ − λMφ‖: that is
+    /// checked afterwards against `residual_tol`.
     pub tol: f64,
     /// Parallelism for the factorisations and dense kernels.
     pub par: Par,
@@ -122,6 +147,11 @@ pub struct EigenOptions {
     pub seed: u64,
     /// Optional progress reporting: one line per factorisation and per Lanczos run.
     pub progress: Option<Progress>,
+    /// Acceptance threshold on the true relative residual ‖Kφ − λMφ‖ / (‖Kφ‖ + |λ|‖Mφ‖) of
+    /// each converged pair (default 10⁻⁶; rigid-body modes: on the normwise backward error).
+    /// Pairs above it are not accepted and are found again by a later Lanczos run (the
+    /// inertia count asks for them), so every returned mode meets it.
+    pub residual_tol: f64,
     /// Fill-reducing ordering of the shifted factorisations (default: nested dissection of
     /// the node graph).
     pub ordering: FillOrdering,
@@ -139,6 +169,7 @@ impl Default for EigenOptions {
             par: Par::rayon(0),
             seed: 0x6d6f_6461_6c66_6c78,
             progress: None,
+            residual_tol: 1e-6,
             ordering: FillOrdering::default(),
             trace_steps: false,
         }
@@ -164,6 +195,12 @@ pub struct EigenStats {
     pub max_backward_error: f64,
     /// Stored values of one LDLᵀ factor (memory: 8 bytes each).
     pub factor_values: usize,
+    /// Converged Ritz pairs refused because their true residual exceeded
+    /// [`EigenOptions::residual_tol`] (found again by later runs).
+    pub rejected_pairs: usize,
+    /// For [`ModeSelection::Lowest`]: modes returned beyond the requested count because the
+    /// count ended inside a cluster of equal eigenvalues (relative gap below 10⁻⁶).
+    pub count_extended: usize,
     /// Where the wall time went, summed over the whole solution (s).
     pub time: EigenTimes,
     /// One record per Lanczos run, in the order they were made.
@@ -284,6 +321,12 @@ pub fn solve(
             reason: "must be at least 2".into(),
         });
     }
+    if !(opts.residual_tol > 0.0 && opts.residual_tol < 1.0) {
+        return Err(EigenError::InvalidOption {
+            name: "residual_tol",
+            reason: format!("must be in (0, 1), got {}", opts.residual_tol),
+        });
+    }
     if !(opts.tol > 0.0 && opts.tol < 1e-2) {
         return Err(EigenError::InvalidOption {
             name: "tol",
@@ -297,6 +340,14 @@ pub fn solve(
                 reason: format!("cutoff frequency must be positive and finite, got {max_hz}"),
             });
         }
+        ModeSelection::BelowFrequency { max_hz } if !hz_to_lambda(max_hz).is_finite() => {
+            return Err(EigenError::InvalidOption {
+                name: "max_hz",
+                reason: format!(
+                    "cutoff frequency {max_hz:e} Hz is too large: (2 pi f)^2 overflows to infinity"
+                ),
+            });
+        }
         ModeSelection::Lowest { count } if count > k.nrows() => {
             return Err(EigenError::InvalidOption {
                 name: "count",
@@ -308,6 +359,17 @@ pub fn solve(
         }
         _ => {}
     }
+    if k.nrows() != k.ncols() || m.nrows() != k.nrows() || m.ncols() != k.nrows() {
+        return Err(EigenError::Shape(format!(
+            "K is {}x{} and M is {}x{}; both must be square and of the same size",
+            k.nrows(),
+            k.ncols(),
+            m.nrows(),
+            m.ncols()
+        )));
+    }
+    check_symmetric(k, "K")?;
+    check_symmetric(m, "M")?;
     let t_start = Instant::now();
     let analysis = ShiftAnalysis::with_ordering(k, m, opts.ordering)?;
     // M is applied on its own pattern: the consistent mass of a vector field is a scalar node
@@ -332,6 +394,10 @@ pub fn solve(
         },
         run_index: 0,
         t_start,
+        noise: rigid_noise(k, m),
+        norm_k: one_norm(k),
+        norm_m: one_norm(m),
+        rigid: 1e-10 * one_norm(k) / one_norm(m).max(f64::MIN_POSITIVE),
     };
     if n == 0 {
         return Ok(slicer.finish(None, 0.0, usize::MAX));
@@ -339,6 +405,16 @@ pub fn solve(
     match selection {
         ModeSelection::BelowFrequency { max_hz } => {
             let lambda_c = hz_to_lambda(max_hz);
+            if lambda_c <= slicer.noise {
+                return Err(EigenError::InvalidOption {
+                    name: "max_hz",
+                    reason: format!(
+                        "cutoff {max_hz:e} Hz lies inside the rounding-noise band of the rigid-body modes (|lambda| < {:.3e} rad^2/s^2, i.e. below {:.3e} Hz): modes there cannot be told apart from zero; use a higher cutoff",
+                        slicer.noise,
+                        lambda_to_hz(slicer.noise)
+                    ),
+                });
+            }
             // No factorisation below zero: the first interval is (−∞, σ₁], whose count
             // ν(σ₁) includes any negative eigenvalue, so the walk finds those too and the
             // check after it refuses a stiffness that is not positive semi-definite.
@@ -353,7 +429,7 @@ pub fn solve(
             ));
             slicer.walk(Goal::Below { lambda_c })?;
             slicer.check_count(lambda_c, nu_c)?;
-            slicer.check_semi_definite(1e-8 * lambda_c)?;
+            slicer.check_semi_definite(lambda_c)?;
             Ok(slicer.finish(Some(nu_c), lambda_to_hz(lambda_c), usize::MAX))
         }
         ModeSelection::Lowest { count } => {
@@ -367,7 +443,7 @@ pub fn solve(
             });
             let top = slicer.bracket_lowest(count, weyl_estimate(k, m, count))?;
             slicer.walk(Goal::Below { lambda_c: top })?;
-            slicer.check_semi_definite(1e-8 * top.abs())?;
+            slicer.check_semi_definite(top.abs())?;
             Ok(slicer.finish(None, lambda_to_hz(top), count))
         }
     }
@@ -441,6 +517,12 @@ struct Slicer<'a> {
     run_index: u64,
     /// When the solution started (for `EigenTimes::total_s`).
     t_start: Instant,
+    /// Rounding-noise level of eigenvalues around zero (rad²/s², [`rigid_noise`]).
+    noise: f64,
+    /// ‖K‖₁, ‖M‖₁ and the rigid-mode threshold of [`residuals`].
+    norm_k: f64,
+    norm_m: f64,
+    rigid: f64,
 }
 
 impl<'a> Slicer<'a> {
@@ -486,9 +568,12 @@ impl<'a> Slicer<'a> {
         Ok((cp.nu, f))
     }
 
-    /// Refuses accepted eigenvalues below −`tol` (rad²/s²): K is then not positive
-    /// semi-definite (rigid modes sit at rounding level around zero, far inside `tol`).
-    fn check_semi_definite(&self, tol: f64) -> Result<(), EigenError> {
+    /// Refuses accepted eigenvalues below −max(10⁻⁸ `scale`, noise) (rad²/s²): K is then not
+    /// positive semi-definite. Rigid modes sit at rounding level around zero, of order
+    /// ε‖K‖/‖M‖ whatever the cutoff ([`rigid_noise`]), so the tolerance must not shrink
+    /// with the cutoff (a free-free steel tube at 30 Hz was refused with λ = −6.2e-3).
+    fn check_semi_definite(&self, scale: f64) -> Result<(), EigenError> {
+        let tol = (1e-8 * scale).max(self.noise);
         let negative: Vec<f64> = self
             .found
             .iter()
@@ -585,6 +670,7 @@ impl<'a> Slicer<'a> {
     fn walk(&mut self, goal: Goal) -> Result<f64, EigenError> {
         let s = self.opts.slice_modes;
         let Goal::Below { lambda_c: limit } = goal;
+        let mut idle_runs = 0usize;
         for _ in 0..10_000 {
             let Some(i) = self.first_incomplete()? else {
                 let top = *self
@@ -594,7 +680,7 @@ impl<'a> Slicer<'a> {
                 return Ok(top.sigma);
             };
             let (lo, hi) = (self.checkpoints[i - 1], self.checkpoints[i]);
-            let missing = hi.nu - self.found_below(hi.sigma);
+            let missing = missing_count(hi.nu, self.found_below(hi.sigma), hi.sigma)?;
             // Anchor the interpolation at the top of what is known inside the interval,
             // unless a run at the interval's top already fell short (then bisect by count).
             let (a, n_a) = if hi.used {
@@ -616,20 +702,31 @@ impl<'a> Slicer<'a> {
             };
             let sigma = interpolate(a, n_a, hi.sigma, hi.nu, target, lo.sigma);
             let (nu, fac) = self.checkpoint(sigma)?;
-            let lower_missing = nu - self.found_below(fac.sigma);
+            let lower_missing = missing_count(nu, self.found_below(fac.sigma), fac.sigma)?;
             if 2 * lower_missing > 3 * s {
                 continue; // too many below the new shift: split again first
             }
             let (upper_missing, upper_limit) = {
                 let j = self.checkpoints.partition_point(|c| c.sigma <= fac.sigma);
                 let next = self.checkpoints[j];
-                (next.nu - self.found_below(next.sigma), next.sigma)
+                (
+                    missing_count(next.nu, self.found_below(next.sigma), next.sigma)?,
+                    next.sigma,
+                )
             };
             let want_above = (s / 2).max(1);
-            let upper = if upper_missing - lower_missing <= want_above {
+            let between = upper_missing.checked_sub(lower_missing).ok_or_else(|| {
+                on_shift_error(
+                    fac.sigma,
+                    lower_missing,
+                    upper_missing,
+                    "more modes missing below the shift than up to the next checkpoint",
+                )
+            })?;
+            let upper = if between <= want_above {
                 UpperGoal::Exactly {
                     limit: upper_limit,
-                    count: upper_missing - lower_missing,
+                    count: between,
                 }
             } else {
                 UpperGoal::AtLeast(want_above)
@@ -643,7 +740,22 @@ impl<'a> Slicer<'a> {
                     UpperGoal::Exactly { count, .. } => count,
                     UpperGoal::AtLeast(k) => k,
                 };
+            let before = self.found.len();
             self.run_at(&fac, lower, upper, wanted, limit)?;
+            // Stall detection: runs that accept nothing make no progress towards the proof.
+            idle_runs = if self.found.len() == before {
+                idle_runs + 1
+            } else {
+                0
+            };
+            if idle_runs >= MAX_IDLE_RUNS {
+                return Err(EigenError::Stalled {
+                    runs: idle_runs,
+                    found: self.found.len(),
+                    expected: self.checkpoints.last().map_or(0, |c| c.nu),
+                    below_hz: lambda_to_hz(hi.sigma),
+                });
+            }
             let sig = fac.sigma;
             if let Some(c) = self.checkpoints.iter_mut().find(|c| c.sigma == sig) {
                 c.used = true;
@@ -741,7 +853,7 @@ impl<'a> Slicer<'a> {
     /// The Ritz value σ + 1/θ carries the rounding of the shift-invert operator, which grows
     /// with the distance from σ (and for rigid modes with |σ|); the Rayleigh quotient is
     /// accurate to the square of the vector's error. Returns the largest relative change.
-    fn rayleigh_refine(&self, mut pairs: Vec<RitzPair>) -> (Vec<RitzPair>, f64) {
+    fn rayleigh_refine(&mut self, mut pairs: Vec<RitzPair>) -> (Vec<RitzPair>, f64) {
         let n = self.k.nrows();
         let kk = pairs.len();
         if kk == 0 {
@@ -751,6 +863,7 @@ impl<'a> Slicer<'a> {
         let kx = sparse_times(self.k, x.as_ref(), self.opts.par);
         let mx = sparse_times(self.m, x.as_ref(), self.opts.par);
         let mut worst = 0.0f64;
+        let mut keep = vec![true; kk];
         for (j, p) in pairs.iter_mut().enumerate() {
             let xkx: f64 = (0..n).map(|i| x[(i, j)] * kx[(i, j)]).sum();
             let xmx: f64 = (0..n).map(|i| x[(i, j)] * mx[(i, j)]).sum();
@@ -758,9 +871,31 @@ impl<'a> Slicer<'a> {
             let scale = p.lambda.abs().max(rq.abs()).max(f64::MIN_POSITIVE);
             worst = worst.max((rq - p.lambda).abs() / scale);
             p.lambda = rq;
+            // Acceptance on the true residual ‖Kx − λMx‖ / (‖Kx‖ + |λ|‖Mx‖) of the refined
+            // pair (rigid-body modes, whose relative residual is rounding over rounding, are
+            // judged by the normwise backward error instead, as in `residuals`).
+            let (mut r2, mut k2, mut m2, mut x2) = (0.0, 0.0, 0.0, 0.0);
+            for i in 0..n {
+                let (a, b) = (kx[(i, j)], mx[(i, j)]);
+                r2 += (a - rq * b).powi(2);
+                k2 += a * a;
+                m2 += b * b;
+                x2 += x[(i, j)].powi(2);
+            }
+            let r = r2.sqrt();
+            let rel = if rq.abs() > self.rigid {
+                r / (k2.sqrt() + rq.abs() * m2.sqrt()).max(f64::MIN_POSITIVE)
+            } else {
+                r / ((self.norm_k + rq.abs() * self.norm_m) * x2.sqrt()).max(f64::MIN_POSITIVE)
+            };
+            keep[j] = rel <= self.opts.residual_tol && rel.is_finite();
             let inv = 1.0 / xmx.sqrt();
             p.vector.iter_mut().for_each(|v| *v *= inv);
         }
+        let before = pairs.len();
+        let mut it = keep.iter();
+        pairs.retain(|_| *it.next().expect("one flag per pair"));
+        self.stats.rejected_pairs += before - pairs.len();
         (pairs, worst)
     }
 
@@ -781,6 +916,17 @@ impl<'a> Slicer<'a> {
         self.found.sort_by(|a, b| a.lambda.total_cmp(&b.lambda));
         if let Some(nu) = sturm {
             self.found.truncate(nu);
+        }
+        // A count that ends inside a cluster (the exactly paired bending modes of a tube)
+        // would keep an arbitrary member of it: extend to the end of the cluster instead.
+        let mut keep = keep;
+        while keep > 0 && keep < self.found.len() {
+            let (a, b) = (self.found[keep - 1].lambda, self.found[keep].lambda);
+            if (b - a).abs() > CLUSTER_RTOL * a.abs().max(b.abs()) {
+                break;
+            }
+            keep += 1;
+            self.stats.count_extended += 1;
         }
         self.found.truncate(keep);
         let n = self.k.nrows();
@@ -803,6 +949,21 @@ impl<'a> Slicer<'a> {
     }
 }
 
+/// ν(σ) − (modes accepted below σ), refusing a negative difference (an accepted mode counted
+/// below σ that the inertia does not have: an eigenvalue sits on the shift) instead of
+/// wrapping around in unsigned arithmetic.
+fn missing_count(nu: usize, found: usize, sigma: f64) -> Result<usize, EigenError> {
+    nu.checked_sub(found)
+        .ok_or_else(|| on_shift_error(sigma, found, nu, "accepted modes exceed the inertia count"))
+}
+
+fn on_shift_error(sigma: f64, a: usize, b: usize, what: &str) -> EigenError {
+    EigenError::Factorization(format!(
+        "{what} at {:.6} Hz ({a} > {b}): an eigenvalue sits on the shift",
+        lambda_to_hz(sigma)
+    ))
+}
+
 /// The shift σ in (a, b) where a model N(λ) = N_a + (N_b − N_a)·(λ^{3/2} − a^{3/2}) /
 /// (b^{3/2} − a^{3/2}) (Weyl's law for 3D solids, with a clipped at max(a, 0)) reaches
 /// N_a + target; kept strictly inside (max(a, floor), b).
@@ -817,6 +978,51 @@ fn interpolate(a: f64, n_a: usize, b: f64, n_b: usize, target: usize, floor: f64
     let lo = a.max(floor).max(0.0);
     let width = b - lo;
     sigma.clamp(lo + 0.02 * width, b - 0.02 * width)
+}
+
+/// Refuses a matrix that is not stored with both triangles of a symmetric matrix: every
+/// stored (i, j) needs a stored (j, i) equal to it up to rounding (the solver multiplies by
+/// both triangles; a lower-triangle-only M gave wrong modes).
+fn check_symmetric(a: SparseColMatRef<'_, usize, f64>, name: &str) -> Result<(), EigenError> {
+    use rayon::prelude::*;
+    let sym = a.symbolic();
+    let col = |j: usize| -> (&[usize], &[f64]) {
+        let start = sym.col_ptr()[j];
+        let len = sym.col_nnz().map_or(sym.col_ptr()[j + 1] - start, |nz| nz[j]);
+        (
+            &sym.row_idx()[start..start + len],
+            &a.val()[start..start + len],
+        )
+    };
+    let sorted = (0..a.ncols()).into_par_iter().all(|j| col(j).0.is_sorted());
+    let scale = a.val().iter().fold(0.0f64, |acc, v| acc.max(v.abs()));
+    let lookup = |i: usize, j: usize| -> Option<f64> {
+        let (rows, vals) = col(j);
+        let pos = if sorted {
+            rows.binary_search(&i).ok()
+        } else {
+            rows.iter().position(|&r| r == i)
+        };
+        pos.map(|p| vals[p])
+    };
+    let bad = (0..a.ncols()).into_par_iter().find_map_first(|j| {
+        let (rows, vals) = col(j);
+        rows.iter().zip(vals).find_map(|(&i, &v)| {
+            if i == j {
+                return None;
+            }
+            let w = lookup(j, i).unwrap_or(0.0);
+            let ok = (v - w).abs() <= 1e-10 * (v.abs() + w.abs()) + 1e-14 * scale;
+            (!ok || !v.is_finite()).then_some((i, j, v, lookup(j, i)))
+        })
+    });
+    match bad {
+        None => Ok(()),
+        Some((i, j, v, w)) => Err(EigenError::Shape(format!(
+            "{name} must be symmetric with both triangles stored: entry ({i}, {j}) = {v:e} but ({j}, {i}) = {}",
+            w.map_or("not stored".to_string(), |w| format!("{w:e}"))
+        ))),
+    }
 }
 
 /// A copy of A without its stored exact zeros (same values, smaller pattern).
@@ -919,9 +1125,31 @@ pub struct Residuals {
     pub backward: f64,
 }
 
+/// The rounding-noise level of eigenvalues near zero: 100 ε ‖K‖₁/‖M‖₁ (rad²/s²). A rigid-body
+/// mode's computed λ is the Rayleigh quotient of a vector carrying relative rounding ε, so
+/// |λ| ≲ ε‖K‖/‖M‖ up to a modest factor; nothing below this level is distinguishable from 0.
+fn rigid_noise(k: SparseColMatRef<'_, usize, f64>, m: SparseColMatRef<'_, usize, f64>) -> f64 {
+    let r = 100.0 * f64::EPSILON * one_norm(k) / one_norm(m).max(f64::MIN_POSITIVE);
+    if r.is_finite() { r } else { 0.0 }
+}
+
 /// ‖A‖₁: the largest absolute column sum.
 fn one_norm(a: SparseColMatRef<'_, usize, f64>) -> f64 {
     (0..a.ncols())
         .map(|j| a.val_of_col(j).iter().map(|v| v.abs()).sum::<f64>())
         .fold(0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn missing_counts_refuse_to_go_negative() {
+        // Issue 10 item 6: `nu - found` wrapped in release builds when a refined mode fell
+        // just below a checkpoint that did not count it.
+        assert_eq!(missing_count(5, 3, 1.0).unwrap(), 2);
+        let e = missing_count(2, 3, hz_to_lambda(100.0)).unwrap_err().to_string();
+        assert!(e.contains("sits on the shift") && e.contains("100.000000 Hz"), "{e}");
+    }
 }

@@ -31,6 +31,8 @@ pub struct ShiftAnalysis {
     k: SparseColMat<usize, f64>,
     m_val: Vec<f64>,
     ordering: FillOrdering,
+    /// ΣK_ii / ΣM_ii (rad²/s²): the scale of the shift perturbations.
+    lambda_scale: f64,
     /// Recycled buffers: values of K − σM, factor values (one per live factor), the
     /// factorisation workspace.
     shifted_vals: Mutex<Vec<f64>>,
@@ -92,15 +94,36 @@ impl ShiftAnalysis {
             CholeskySymbolicParams::default(),
         )
         .map_err(|e| EigenError::Factorization(format!("symbolic analysis failed: {e:?}")))?;
+        let diag = |vals: &[f64]| -> f64 {
+            (0..n)
+                .map(|j| {
+                    k_own
+                        .row_idx_of_col(j)
+                        .zip(&vals[k_own.symbolic().col_ptr()[j]..])
+                        .filter(|(i, _)| *i == j)
+                        .map(|(_, v)| *v)
+                        .sum::<f64>()
+                })
+                .sum()
+        };
+        let ratio = diag(k_own.val()) / diag(&m_val);
+        let lambda_scale = if ratio.is_finite() && ratio > 0.0 { ratio } else { 1.0 };
         Ok(ShiftAnalysis {
             symbolic,
             k: k_own,
             m_val,
             ordering,
+            lambda_scale,
             shifted_vals: Mutex::new(Vec::new()),
             factor_pool: Mutex::new(Vec::new()),
             factor_mem: Mutex::new(None),
         })
+    }
+
+    /// A shift perturbation: `rel`·|σ| plus a floor at the scale of the spectrum, so that a
+    /// shift at zero (a free body's rigid modes) moves too.
+    fn nudge(&self, sigma: f64, rel: f64) -> f64 {
+        rel * sigma.abs() + 1e-3 * rel * self.lambda_scale
     }
 
     /// The fill-reducing ordering in use.
@@ -121,7 +144,9 @@ impl ShiftAnalysis {
     /// Factorises K − σM = L D Lᵀ (no pivoting) and counts its negative pivots.
     ///
     /// An exactly singular K − σM (σ on an eigenvalue) gives a zero pivot; σ is then nudged
-    /// by a relative 1e-9 and the factorisation repeated.
+    /// by a relative 1e-9 (plus 1e-12 of ΣK_ii/ΣM_ii, so that σ = 0 moves too) and the
+    /// factorisation repeated. A pivot at rounding level of the largest one (|d| ≤ n ε max|d|:
+    /// the factor is unreliable without pivoting) moves σ by a relative 1e-7 likewise.
     pub fn factor(&self, sigma: f64, par: Par) -> Result<ShiftedFactor<'_>, EigenError> {
         let mut sigma = sigma;
         let mut vals = std::mem::take(&mut *lock(&self.shifted_vals));
@@ -135,7 +160,8 @@ impl ShiftAnalysis {
             *mem_slot = Some((req, MemBuffer::new(req)));
         }
         let (_, mem) = mem_slot.as_mut().expect("just filled");
-        for _attempt in 0..4 {
+        const ATTEMPTS: usize = 4;
+        for attempt in 0..ATTEMPTS {
             vals.clear();
             vals.extend(
                 self.k
@@ -156,7 +182,6 @@ impl ShiftAnalysis {
             );
             match res {
                 Ok(_) => {
-                    *lock(&self.shifted_vals) = vals;
                     let d = ldlt_diagonal(&self.symbolic, &l_vals);
                     if d.iter().any(|x| !x.is_finite()) {
                         lock(&self.factor_pool).push(l_vals);
@@ -166,6 +191,16 @@ impl ShiftAnalysis {
                     }
                     let negative = d.iter().filter(|&&x| x < 0.0).count();
                     let min_abs_pivot = d.iter().fold(f64::INFINITY, |a, &x| a.min(x.abs()));
+                    let max_abs_pivot = d.iter().fold(0.0f64, |a, &x| a.max(x.abs()));
+                    // No pivoting: a pivot at rounding level of the largest one means σ sits
+                    // almost on an eigenvalue of a leading submatrix, where growth makes the
+                    // factor (and the inertia read off it) unreliable. Move σ and factor again.
+                    let tiny = min_abs_pivot <= d.len() as f64 * f64::EPSILON * max_abs_pivot;
+                    if tiny && attempt + 1 < ATTEMPTS {
+                        sigma += self.nudge(sigma, 1e-7);
+                        continue;
+                    }
+                    *lock(&self.shifted_vals) = vals;
                     return Ok(ShiftedFactor {
                         analysis: self,
                         sigma,
@@ -176,8 +211,7 @@ impl ShiftAnalysis {
                     });
                 }
                 Err(_) => {
-                    let nudge = 1e-9 * sigma.abs().max(f64::MIN_POSITIVE);
-                    sigma += nudge;
+                    sigma += self.nudge(sigma, 1e-9);
                 }
             }
         }

@@ -87,7 +87,7 @@ pub fn cube(n: usize, order: ElementOrder, curve: impl Fn([f64; 3]) -> [f64; 3])
     let mut mesh = TetMesh::new(nodes, order, elements).unwrap();
     let on = |x: f64, v: f64| (x - v).abs() < 1e-12;
     let sel = |mesh: &TetMesh, f: &dyn Fn([f64; 3]) -> bool| -> Vec<usize> {
-        (0..mesh.n_nodes()).filter(|&i| f(mesh.nodes[i])).collect()
+        (0..mesh.n_nodes()).filter(|&i| f(mesh.nodes()[i])).collect()
     };
     let x0 = sel(&mesh, &|x| on(x[0], 0.0));
     let x1 = sel(&mesh, &|x| on(x[0], 1.0));
@@ -144,7 +144,7 @@ pub fn boundary_faces(mesh: &TetMesh) -> Vec<Vec<usize>> {
             let mut key = v;
             key.sort_unstable();
             let mut nodes = v.to_vec();
-            if mesh.order == ElementOrder::Tet10 {
+            if mesh.order() == ElementOrder::Tet10 {
                 for s in 0..3 {
                     let (p, q) = (f[s], f[(s + 1) % 3]);
                     let k = TET10_EDGES
@@ -169,7 +169,7 @@ pub fn boundary_faces(mesh: &TetMesh) -> Vec<Vec<usize>> {
 
 /// The full nodal vector (3 · n_nodes) of the field `u(x)` evaluated at the nodes.
 pub fn nodal(mesh: &TetMesh, u: impl Fn([f64; 3]) -> [f64; 3]) -> Vec<f64> {
-    mesh.nodes.iter().flat_map(|&x| u(x)).collect()
+    mesh.nodes().iter().flat_map(|&x| u(x)).collect()
 }
 
 /// y = A x for a sparse A (both triangles stored).

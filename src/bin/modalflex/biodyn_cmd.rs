@@ -122,10 +122,12 @@ fn parse_grid(s: &str) -> Result<Vec<f64>> {
     if !(a > 0.0 && b >= a && d > 0.0) {
         bail!("--freq `{s}`: need 0 < start <= stop and step > 0");
     }
-    let n = ((b - a) / d + 1e-9).floor() as usize + 1;
-    if n > 1_000_000 {
-        bail!("--freq `{s}`: {n} points is too many");
+    // Count in floating point first: a tiny step makes (b − a)/d overflow usize.
+    let n = ((b - a) / d + 1e-9).floor() + 1.0;
+    if !(n.is_finite() && n <= 1_000_000.0) {
+        bail!("--freq `{s}`: {n:e} points is too many (at most 1000000; raise the step)");
     }
+    let n = n as usize;
     Ok((0..n).map(|i| a + i as f64 * d).collect())
 }
 

@@ -144,14 +144,14 @@ fn print_summary(mesh: &TetMesh) -> anyhow::Result<()> {
     quality::check_midside_nodes(mesh, 0.25)?;
     let mut out = std::io::stdout().lock();
     writeln!(out, "{q}")?;
-    for (name, nodes) in &mesh.node_sets {
+    for (name, nodes) in mesh.node_sets() {
         let faces = mesh
-            .face_sets
+            .face_sets()
             .get(name)
-            .map(|f| format!(", {} faces", f.len() / mesh.order.nodes_per_face()))
+            .map(|f| format!(", {} faces", f.len() / mesh.order().nodes_per_face()))
             .unwrap_or_default();
         let els = mesh
-            .element_sets
+            .element_sets()
             .get(name)
             .map(|e| format!(", {} elements", e.len()))
             .unwrap_or_default();

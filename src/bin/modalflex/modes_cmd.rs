@@ -63,7 +63,9 @@ pub struct ModesArgs {
     /// Target number of new modes per shift when many modes are wanted (spectrum slicing).
     #[arg(long, default_value_t = EigenOptions::default().slice_modes)]
     pub slice_modes: usize,
-    /// Lanczos convergence tolerance on the relative Ritz residual.
+    /// Lanczos convergence tolerance: a Ritz pair converges when the Lanczos bound on the
+    /// residual of the shift-invert operator is below TOL·|θ|, θ = 1/(λ − σ). Every returned
+    /// mode must also pass the true-residual test ‖Kφ − λMφ‖/(‖Kφ‖ + |λ|‖Mφ‖) ≤ 1e-6.
     #[arg(long, default_value_t = EigenOptions::default().tol)]
     pub tol: f64,
     /// Fill-reducing ordering of the sparse LDLT factorisations: `nd` (METIS nested
@@ -87,6 +89,9 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
         (Some(f), None) if !(f.is_finite() && f > 0.0) => {
             bail!("--max-freq must be a positive number of Hz, got {f}")
         }
+        (Some(f), None) if !eigen::hz_to_lambda(f).is_finite() => {
+            bail!("--max-freq {f:e} Hz is too large: (2 pi f)^2 overflows to infinity")
+        }
         (Some(f), None) => ModeSelection::BelowFrequency { max_hz: f },
         (None, None) => ModeSelection::BelowFrequency { max_hz: 1500.0 },
     };
@@ -99,6 +104,9 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
     let about = a.about.as_deref().map(parse_point).transpose()?;
     for out in [&a.json, &a.vtu].into_iter().flatten() {
         check_parent(out)?;
+    }
+    if let Some(dir) = &a.export_matrices {
+        check_output_dir(dir)?;
     }
 
     let progress = |msg: &str| eprintln!("{msg}");
@@ -138,7 +146,7 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
         "{} nodes, {} {:?} elements, {} free DOFs, volume {:.6e} m^3, mass {:.6e} kg",
         mesh.n_nodes(),
         mesh.n_elements(),
-        mesh.order,
+        mesh.order(),
         dofmap.n_free(),
         volume,
         volume * material.density
@@ -171,6 +179,12 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
     let modes = eigen::solve(k.as_ref(), m.as_ref(), selection, &opts)
         .with_context(|| format!("modal analysis of {}", a.mesh.display()))?;
     let t_eigen = t2.elapsed().as_secs_f64();
+    if modes.stats.count_extended > 0 {
+        progress(&format!(
+            "--count: {} more mode(s) returned so that no cluster of equal frequencies is cut",
+            modes.stats.count_extended
+        ));
+    }
     let tm = &modes.stats.time;
     progress(&format!(
         "eigen time split (s): analysis {:.3}, factorisations {:.3}, solves {:.3}, orthogonalisation {:.3}, Rayleigh-Ritz {:.3}, refinement and residuals {:.3}; total {:.3}",
@@ -187,7 +201,7 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
     // clamped sets these modes carry (the measure of what the truncation keeps).
     let about = about.unwrap_or_else(|| mean_position(&mesh, &dofmap));
     let influence = dofmap
-        .rigid_influence(&mesh.nodes, about)
+        .rigid_influence(&mesh.nodes(), about)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let part = participation(
         m.as_ref(),
@@ -271,7 +285,7 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
     if let Some(path) = &a.json {
         let doc = json!({
             "mesh": a.mesh.display().to_string(),
-            "element_order": match mesh.order { modalflex::mesh::ElementOrder::Tet4 => 1, modalflex::mesh::ElementOrder::Tet10 => 2 },
+            "element_order": match mesh.order() { modalflex::mesh::ElementOrder::Tet4 => 1, modalflex::mesh::ElementOrder::Tet10 => 2 },
             "nodes": mesh.n_nodes(),
             "elements": mesh.n_elements(),
             "dofs": dofmap.n_free(),
@@ -348,7 +362,7 @@ fn mean_position(mesh: &TetMesh, dofmap: &DofMap) -> [f64; 3] {
     };
     let mut c = [0.0; 3];
     for &n in &nodes {
-        for (ci, x) in c.iter_mut().zip(mesh.nodes[n]) {
+        for (ci, x) in c.iter_mut().zip(mesh.nodes()[n]) {
             *ci += x / nodes.len() as f64;
         }
     }
@@ -365,6 +379,32 @@ fn check_parent(path: &Path) -> anyhow::Result<()> {
         bail!(
             "cannot write {}: directory {} does not exist",
             path.display(),
+            parent.display()
+        );
+    }
+    Ok(())
+}
+
+/// A directory outputs go to: an existing directory, or a new one whose parent exists
+/// (checked before any work is done; it is created when the files are written).
+fn check_output_dir(dir: &Path) -> anyhow::Result<()> {
+    if dir.exists() {
+        if !dir.is_dir() {
+            bail!(
+                "--export-matrices {}: exists and is not a directory",
+                dir.display()
+            );
+        }
+        return Ok(());
+    }
+    let parent = dir
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if !parent.is_dir() {
+        bail!(
+            "--export-matrices {}: cannot create it, directory {} does not exist",
+            dir.display(),
             parent.display()
         );
     }
