@@ -523,3 +523,27 @@ fn fit_cli_sequential_from_previous_model() {
     assert!(!o.status.success());
     assert!(stderr(&o).contains("must be smaller"), "{}", stderr(&o));
 }
+
+/// Issue 10 item 9: a tiny step overflowed the point count, and release builds exited 0 with
+/// a header-only CSV; the grid is now refused with a named error.
+#[test]
+fn a_frequency_grid_with_too_many_points_is_refused() {
+    let params = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/models/index-finger/1-phalanx.toml"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("am.csv");
+    let o = modalflex(&[
+        "phalanx",
+        params,
+        "--freq",
+        "5:500:1e-300",
+        "--csv",
+        out.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "exit 0: {err}");
+    assert!(err.contains("--freq") && err.contains("too many"), "{err}");
+    assert!(!out.exists(), "no output may be written");
+}

@@ -381,3 +381,31 @@ fn shift_exactly_on_an_eigenvalue_is_nudged_and_counts_consistently() {
         modes.eigenvalues
     );
 }
+
+/// Issue 10 item 4: convergence was judged by the Lanczos bound on θ only and the true
+/// residuals were reported but never checked (2.3e-6 seen with tol 1e-10 on a cube at block
+/// size 1). Every returned pair must now meet the stated threshold (`residual_tol`, 1e-6).
+#[test]
+fn every_returned_mode_meets_the_true_residual_threshold() {
+    let (k, m, exact) = pencil_3d([9, 9, 9], true, 1e5);
+    let (fc, count) = cutoff_between(&exact, 40);
+    let opts = EigenOptions {
+        block_size: 1,
+        tol: 1e-10,
+        ..Default::default()
+    };
+    let modes = solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::BelowFrequency { max_hz: fc },
+        &opts,
+    )
+    .unwrap();
+    assert_eq!(modes.sturm_count, Some(count));
+    assert_spectrum(&modes.eigenvalues, &exact[..count], 1e-8);
+    assert!(
+        modes.stats.max_relative_residual <= 1e-6,
+        "{:?}",
+        modes.stats
+    );
+}

@@ -127,7 +127,10 @@ fn tube_sets_hold_exactly_the_surface_nodes() {
             assert!(r > ID / 2.0 - 1e-12 && r < OD / 2.0 + 1e-12);
         }
         assert!(!bore.is_empty() && !outer.is_empty() && !ends.is_empty());
-        assert_eq!(m.node_sets()["volume"], (0..m.n_nodes()).collect::<Vec<_>>());
+        assert_eq!(
+            m.node_sets()["volume"],
+            (0..m.n_nodes()).collect::<Vec<_>>()
+        );
         assert_eq!(
             m.element_sets()["volume"],
             (0..m.n_elements()).collect::<Vec<_>>()
@@ -161,7 +164,11 @@ fn tube_elements_are_positive_and_midside_nodes_sit_on_edges_and_cylinders() {
     let mut n_arcs = 0;
     for conn in m.element_iter() {
         for (k, [a, b]) in TET10_EDGES.iter().enumerate() {
-            let (pa, pb, pm) = (m.nodes()[conn[*a]], m.nodes()[conn[*b]], m.nodes()[conn[4 + k]]);
+            let (pa, pb, pm) = (
+                m.nodes()[conn[*a]],
+                m.nodes()[conn[*b]],
+                m.nodes()[conn[4 + k]],
+            );
             let dist = |p: [f64; 3], q: [f64; 3]| {
                 (0..3).map(|i| (p[i] - q[i]).powi(2)).sum::<f64>().sqrt()
             };

@@ -103,7 +103,9 @@ fn clamped_effective_masses_sum_to_the_moving_mass_and_match_a_dense_solve() {
     let dm = DofMap::fixing_sets(&mesh, &["bore"]).unwrap();
     let (k, m) = assemble(&mesh, &tissue(), &dm).unwrap();
     // Translations and rotations about the bore's centre (on the axis, at mid-length).
-    let r = dm.rigid_influence(&mesh.nodes(), [0.0, 0.0, 0.0125]).unwrap();
+    let r = dm
+        .rigid_influence(&mesh.nodes(), [0.0, 0.0, 0.0125])
+        .unwrap();
     let (lambda, phi) = dense_modes(&k, &m);
     let all = participation(m.as_ref(), phi.as_ref(), r.as_ref(), faer::Par::Seq).unwrap();
     // rᵀMr by a direct walk over the stored entries of M.

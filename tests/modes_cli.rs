@@ -305,3 +305,93 @@ fn damaged_and_inverted_meshes_are_named() {
     let missing = dir.path().join("does-not-exist.msh");
     assert_fails(dir.path(), &missing, &[], &["does-not-exist.msh"]);
 }
+
+/// Issue 10 item 8: `--export-matrices DIR` was created only after the solve, so a bad path
+/// failed after all the work; it is now checked before the mesh is even assembled.
+#[test]
+fn a_bad_export_directory_fails_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = small_tube(dir.path(), ElementOrder::Tet4);
+    let blocker = dir.path().join("a-file");
+    std::fs::write(&blocker, "x").unwrap();
+    let o = modalflex(&[
+        "modes",
+        mesh.to_str().unwrap(),
+        "--fix",
+        "bore",
+        "--export-matrices",
+        blocker.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("--export-matrices"), "{err}");
+    assert!(
+        !err.contains("assembled K and M"),
+        "work was done first: {err}"
+    );
+}
+
+/// Issue 10 item 10: `--max-freq 1e200` gave λ = inf and "singular at sigma = inf".
+#[test]
+fn an_overflowing_cutoff_is_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = small_tube(dir.path(), ElementOrder::Tet4);
+    let o = modalflex(&["modes", mesh.to_str().unwrap(), "--max-freq", "1e200"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("--max-freq") && err.contains("too large"),
+        "{err}"
+    );
+    assert!(!err.contains("assembled K and M"), "{err}");
+}
+
+/// Issue 10 item 3: `--count N` could keep one of two exactly paired modes (which one
+/// depended on the seed) without a word; the cut is now reported with the count that keeps
+/// the whole cluster, on stderr and in the JSON.
+#[test]
+fn count_that_cuts_a_degenerate_pair_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let mesh = small_tube(dir.path(), ElementOrder::Tet10);
+    let json = dir.path().join("c.json");
+    let freqs = |count: usize| -> (Vec<f64>, String, serde_json::Value) {
+        let o = modalflex(&[
+            "modes",
+            mesh.to_str().unwrap(),
+            "--fix",
+            "bore",
+            "--count",
+            &count.to_string(),
+            "--json",
+            json.to_str().unwrap(),
+            "--quiet",
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.success(), "{err}");
+        let doc: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let f = doc["frequencies_hz"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        (f, err, doc)
+    };
+    let (f, _, _) = freqs(12);
+    // The generated tube is exactly C_n-symmetric: its bending modes come in exact pairs.
+    let i = (0..f.len() - 1)
+        .find(|&i| (f[i + 1] - f[i]).abs() < 1e-7 * f[i])
+        .expect("an exact pair among the lowest modes");
+    let (g, err, doc) = freqs(i + 1);
+    assert_eq!(g.len(), i + 1, "{g:?}");
+    assert!(
+        err.contains("cuts a cluster") && err.contains(&format!("--count {}", i + 2)),
+        "{err}"
+    );
+    assert_eq!(doc["cluster_beyond_count"], 1);
+    let (g, err, doc) = freqs(i + 2);
+    assert!(!err.contains("cuts a cluster"), "{err}");
+    assert_eq!(doc["cluster_beyond_count"], 0);
+    assert!((g[i + 1] - g[i]).abs() < 1e-7 * g[i]);
+}

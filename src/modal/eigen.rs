@@ -152,6 +152,10 @@ pub struct EigenOptions {
     /// Pairs above it are not accepted and are found again by a later Lanczos run (the
     /// inertia count asks for them), so every returned mode meets it.
     pub residual_tol: f64,
+    /// For [`ModeSelection::Lowest`]: when the count ends inside a cluster of equal
+    /// eigenvalues, return the whole cluster (default false: exactly `count` modes, the cut
+    /// reported in [`EigenStats::cluster_beyond_count`]).
+    pub extend_clusters: bool,
     /// Fill-reducing ordering of the shifted factorisations (default: nested dissection of
     /// the node graph).
     pub ordering: FillOrdering,
@@ -170,6 +174,7 @@ impl Default for EigenOptions {
             seed: 0x6d6f_6461_6c66_6c78,
             progress: None,
             residual_tol: 1e-6,
+            extend_clusters: false,
             ordering: FillOrdering::default(),
             trace_steps: false,
         }
@@ -198,9 +203,10 @@ pub struct EigenStats {
     /// Converged Ritz pairs refused because their true residual exceeded
     /// [`EigenOptions::residual_tol`] (found again by later runs).
     pub rejected_pairs: usize,
-    /// For [`ModeSelection::Lowest`]: modes returned beyond the requested count because the
-    /// count ended inside a cluster of equal eigenvalues (relative gap below 10⁻⁶).
-    pub count_extended: usize,
+    /// For [`ModeSelection::Lowest`]: how many members of a cluster of equal eigenvalues
+    /// (relative gap below 10⁻⁶) lie beyond the requested count — the count cut the cluster.
+    /// They are returned as well when [`EigenOptions::extend_clusters`] is set.
+    pub cluster_beyond_count: usize,
     /// Where the wall time went, summed over the whole solution (s).
     pub time: EigenTimes,
     /// One record per Lanczos run, in the order they were made.
@@ -918,16 +924,25 @@ impl<'a> Slicer<'a> {
             self.found.truncate(nu);
         }
         // A count that ends inside a cluster (the exactly paired bending modes of a tube)
-        // would keep an arbitrary member of it: extend to the end of the cluster instead.
-        let mut keep = keep;
-        while keep > 0 && keep < self.found.len() {
-            let (a, b) = (self.found[keep - 1].lambda, self.found[keep].lambda);
+        // keeps an arbitrary member of it: count the members beyond it, and keep them too when
+        // `extend_clusters` asks for it.
+        let mut beyond = 0;
+        while keep > 0 && keep + beyond < self.found.len() {
+            let (a, b) = (
+                self.found[keep + beyond - 1].lambda,
+                self.found[keep + beyond].lambda,
+            );
             if (b - a).abs() > CLUSTER_RTOL * a.abs().max(b.abs()) {
                 break;
             }
-            keep += 1;
-            self.stats.count_extended += 1;
+            beyond += 1;
         }
+        self.stats.cluster_beyond_count = beyond;
+        let keep = if self.opts.extend_clusters {
+            keep + beyond
+        } else {
+            keep
+        };
         self.found.truncate(keep);
         let n = self.k.nrows();
         let kk = self.found.len();
@@ -988,7 +1003,9 @@ fn check_symmetric(a: SparseColMatRef<'_, usize, f64>, name: &str) -> Result<(),
     let sym = a.symbolic();
     let col = |j: usize| -> (&[usize], &[f64]) {
         let start = sym.col_ptr()[j];
-        let len = sym.col_nnz().map_or(sym.col_ptr()[j + 1] - start, |nz| nz[j]);
+        let len = sym
+            .col_nnz()
+            .map_or(sym.col_ptr()[j + 1] - start, |nz| nz[j]);
         (
             &sym.row_idx()[start..start + len],
             &a.val()[start..start + len],
@@ -1149,7 +1166,12 @@ mod tests {
         // Issue 10 item 6: `nu - found` wrapped in release builds when a refined mode fell
         // just below a checkpoint that did not count it.
         assert_eq!(missing_count(5, 3, 1.0).unwrap(), 2);
-        let e = missing_count(2, 3, hz_to_lambda(100.0)).unwrap_err().to_string();
-        assert!(e.contains("sits on the shift") && e.contains("100.000000 Hz"), "{e}");
+        let e = missing_count(2, 3, hz_to_lambda(100.0))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("sits on the shift") && e.contains("100.000000 Hz"),
+            "{e}"
+        );
     }
 }

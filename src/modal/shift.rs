@@ -107,7 +107,11 @@ impl ShiftAnalysis {
                 .sum()
         };
         let ratio = diag(k_own.val()) / diag(&m_val);
-        let lambda_scale = if ratio.is_finite() && ratio > 0.0 { ratio } else { 1.0 };
+        let lambda_scale = if ratio.is_finite() && ratio > 0.0 {
+            ratio
+        } else {
+            1.0
+        };
         Ok(ShiftAnalysis {
             symbolic,
             k: k_own,

@@ -87,7 +87,9 @@ pub fn cube(n: usize, order: ElementOrder, curve: impl Fn([f64; 3]) -> [f64; 3])
     let mut mesh = TetMesh::new(nodes, order, elements).unwrap();
     let on = |x: f64, v: f64| (x - v).abs() < 1e-12;
     let sel = |mesh: &TetMesh, f: &dyn Fn([f64; 3]) -> bool| -> Vec<usize> {
-        (0..mesh.n_nodes()).filter(|&i| f(mesh.nodes()[i])).collect()
+        (0..mesh.n_nodes())
+            .filter(|&i| f(mesh.nodes()[i]))
+            .collect()
     };
     let x0 = sel(&mesh, &|x| on(x[0], 0.0));
     let x1 = sel(&mesh, &|x| on(x[0], 1.0));

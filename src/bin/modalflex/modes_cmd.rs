@@ -38,7 +38,9 @@ pub struct ModesArgs {
     /// The default when neither --max-freq nor --count is given: 1500 Hz.
     #[arg(long, conflicts_with = "count", allow_negative_numbers = true)]
     pub max_freq: Option<f64>,
-    /// The N lowest modes instead of a cutoff.
+    /// The N lowest modes instead of a cutoff. A count that ends inside a cluster of equal
+    /// frequencies (the paired bending modes of a tube) is reported (stderr and the JSON key
+    /// `cluster_beyond_count`), with the count that keeps the whole cluster.
     #[arg(long)]
     pub count: Option<usize>,
     /// Write a JSON summary (frequencies, inertia count, timings) to this file.
@@ -179,10 +181,13 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
     let modes = eigen::solve(k.as_ref(), m.as_ref(), selection, &opts)
         .with_context(|| format!("modal analysis of {}", a.mesh.display()))?;
     let t_eigen = t2.elapsed().as_secs_f64();
-    if modes.stats.count_extended > 0 {
+    if let (ModeSelection::Lowest { count }, c @ 1..) =
+        (selection, modes.stats.cluster_beyond_count)
+    {
         progress(&format!(
-            "--count: {} more mode(s) returned so that no cluster of equal frequencies is cut",
-            modes.stats.count_extended
+            "warning: --count {count} cuts a cluster of equal frequencies: {c} more mode(s) at {:.6} Hz belong to it (which member is kept is arbitrary); use --count {} to keep the whole cluster",
+            modes.frequencies_hz().last().copied().unwrap_or(0.0),
+            count + c
         ));
     }
     let tm = &modes.stats.time;
@@ -301,6 +306,7 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
             "count": match selection { ModeSelection::Lowest { count } => Some(count), _ => None },
             "frequencies_hz": freqs,
             "sturm_count": modes.sturm_count,
+            "cluster_beyond_count": modes.stats.cluster_beyond_count,
             "verified_below_hz": modes.verified_below_hz,
             "timing_s": { "read": t_read, "assemble": t_assemble, "eigen": t_eigen },
             "eigen": modes.stats,
