@@ -633,6 +633,7 @@ pub fn assemble(
 /// the default rules, for tests that check [`AssemblyPlan::assemble`]. Same pattern
 /// (the zero x–y couplings of M are kept as explicit entries), values equal up to the
 /// summation order.
+#[doc(hidden)]
 pub fn assemble_reference_triplets(
     mesh: &TetMesh,
     material: &Material,

@@ -5,6 +5,19 @@ mod mesh_cmd;
 mod modes_cmd;
 
 use clap::{Parser, Subcommand};
+
+/// Parses a point `X,Y,Z` (m): exactly three finite numbers (`--about`, `--cavity-min/max`).
+pub(crate) fn parse_point(s: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| format!("`{s}`: {e}"))?;
+    match v[..] {
+        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([x, y, z]),
+        _ => Err(format!("`{s}`: expected three finite numbers x,y,z")),
+    }
+}
 use std::process::ExitCode;
 
 /// Modally reduced flexible bodies for multibody hand-arm vibration models.

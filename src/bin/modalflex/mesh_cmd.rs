@@ -64,10 +64,10 @@ pub struct BoxArgs {
     #[arg(long, default_value_t = 2)]
     order: usize,
     /// Optional box-shaped cavity: minimum corner `x,y,z` (m). Adds the set `cavity`.
-    #[arg(long, value_parser = parse_point, requires = "cavity_max")]
+    #[arg(long, value_parser = crate::parse_point, requires = "cavity_max")]
     cavity_min: Option<[f64; 3]>,
     /// Optional box-shaped cavity: maximum corner `x,y,z` (m).
-    #[arg(long, value_parser = parse_point, requires = "cavity_min")]
+    #[arg(long, value_parser = crate::parse_point, requires = "cavity_min")]
     cavity_max: Option<[f64; 3]>,
     /// Output file: .msh (Gmsh MSH 4.1 ASCII) or .vtu (ParaView).
     #[arg(short, long)]
@@ -130,15 +130,6 @@ pub fn run(c: MeshCommand) -> anyhow::Result<()> {
 }
 
 /// Parses `x,y,z` (three numbers separated by commas).
-fn parse_point(s: &str) -> Result<[f64; 3], String> {
-    let v: Vec<f64> = s
-        .split(',')
-        .map(|t| t.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|e| format!("`{s}`: {e}"))?;
-    <[f64; 3]>::try_from(v).map_err(|v| format!("`{s}`: expected 3 numbers x,y,z, got {}", v.len()))
-}
-
 fn print_summary(mesh: &TetMesh) -> anyhow::Result<()> {
     let q = quality::quality(mesh)?;
     quality::check_midside_nodes(mesh, 0.25)?;

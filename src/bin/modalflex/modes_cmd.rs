@@ -103,7 +103,13 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
     if a.slice_modes < 2 {
         bail!("--slice-modes must be at least 2");
     }
-    let about = a.about.as_deref().map(parse_point).transpose()?;
+    let about = a
+        .about
+        .as_deref()
+        .map(|t| {
+            crate::parse_point(t).map_err(|e| anyhow::anyhow!("--about {e}; expected X,Y,Z in m"))
+        })
+        .transpose()?;
     for out in [&a.json, &a.vtu].into_iter().flatten() {
         check_parent(out)?;
     }
@@ -341,19 +347,6 @@ fn per_direction(a: &faer::Mat<f64>, first: usize) -> serde_json::Value {
 /// Three values as a JSON object `{x, y, z}`.
 fn xyz(v: &[f64]) -> serde_json::Value {
     json!({ "x": v[0], "y": v[1], "z": v[2] })
-}
-
-/// Parses `--about X,Y,Z` (m): exactly three finite numbers.
-fn parse_point(text: &str) -> anyhow::Result<[f64; 3]> {
-    let v: Vec<f64> = text
-        .split(',')
-        .map(|t| t.trim().parse::<f64>())
-        .collect::<Result<_, _>>()
-        .map_err(|e| anyhow::anyhow!("--about {text}: {e}; expected X,Y,Z in m"))?;
-    match v[..] {
-        [x, y, z] if v.iter().all(|c| c.is_finite()) => Ok([x, y, z]),
-        _ => bail!("--about {text}: expected three finite coordinates X,Y,Z in m"),
-    }
 }
 
 /// Mean coordinates (m) of the fixed nodes, or of all nodes when none is fixed.
