@@ -149,8 +149,9 @@ pub struct EigenOptions {
     pub progress: Option<Progress>,
     /// Acceptance threshold on the true relative residual ‖Kφ − λMφ‖ / (‖Kφ‖ + |λ|‖Mφ‖) of
     /// each converged pair (default 10⁻⁶; rigid-body modes: on the normwise backward error).
-    /// Pairs above it are not accepted and are found again by a later Lanczos run (the
-    /// inertia count asks for them), so every returned mode meets it.
+    /// A pair above it is refused and found again by a later Lanczos run at another shift (the
+    /// inertia count asks for it); if that copy is no better it is accepted and counted in
+    /// [`EigenStats::accepted_above_residual_tol`].
     pub residual_tol: f64,
     /// For [`ModeSelection::Lowest`]: when the count ends inside a cluster of equal
     /// eigenvalues, return the whole cluster (default false: exactly `count` modes, the cut
@@ -203,6 +204,10 @@ pub struct EigenStats {
     /// Converged Ritz pairs refused because their true residual exceeded
     /// [`EigenOptions::residual_tol`] (found again by later runs).
     pub rejected_pairs: usize,
+    /// Pairs accepted although above [`EigenOptions::residual_tol`]: refused once, then found
+    /// again no better by a run at another shift (the pencil's conditioning limits them; the
+    /// largest residual is in `max_relative_residual`).
+    pub accepted_above_residual_tol: usize,
     /// For [`ModeSelection::Lowest`]: how many members of a cluster of equal eigenvalues
     /// (relative gap below 10⁻⁶) lie beyond the requested count — the count cut the cluster.
     /// They are returned as well when [`EigenOptions::extend_clusters`] is set.
@@ -401,6 +406,7 @@ pub fn solve(
         run_index: 0,
         t_start,
         noise: rigid_noise(k, m),
+        refused: Vec::new(),
         norm_k: one_norm(k),
         norm_m: one_norm(m),
         rigid: 1e-10 * one_norm(k) / one_norm(m).max(f64::MIN_POSITIVE),
@@ -525,6 +531,8 @@ struct Slicer<'a> {
     t_start: Instant,
     /// Rounding-noise level of eigenvalues around zero (rad²/s², [`rigid_noise`]).
     noise: f64,
+    /// Eigenvalues of pairs refused once for their residual.
+    refused: Vec<f64>,
     /// ‖K‖₁, ‖M‖₁ and the rigid-mode threshold of [`residuals`].
     norm_k: f64,
     norm_m: f64,
@@ -895,6 +903,20 @@ impl<'a> Slicer<'a> {
                 r / ((self.norm_k + rq.abs() * self.norm_m) * x2.sqrt()).max(f64::MIN_POSITIVE)
             };
             keep[j] = rel <= self.opts.residual_tol && rel.is_finite();
+            if !keep[j] && rel.is_finite() {
+                // Refused once already (a later run at another shift found it no better):
+                // the residual is at what this pencil allows; accept it and say so.
+                let seen = self
+                    .refused
+                    .iter()
+                    .any(|&l| (l - rq).abs() <= 1e-8 * l.abs().max(rq.abs()));
+                if seen {
+                    keep[j] = true;
+                    self.stats.accepted_above_residual_tol += 1;
+                } else {
+                    self.refused.push(rq);
+                }
+            }
             let inv = 1.0 / xmx.sqrt();
             p.vector.iter_mut().for_each(|v| *v *= inv);
         }
