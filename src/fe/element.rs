@@ -396,20 +396,7 @@ mod tests {
     const XI: [f64; 3] = [0.21, 0.13, 0.37];
 
     fn ref_nodes10() -> [[f64; 3]; 10] {
-        let v = [
-            [0.0, 0.0, 0.0],
-            [1.0, 0.0, 0.0],
-            [0.0, 1.0, 0.0],
-            [0.0, 0.0, 1.0],
-        ];
-        let mut x = [[0.0; 3]; 10];
-        x[..4].copy_from_slice(&v);
-        for (k, &[p, q]) in TET10_EDGES.iter().enumerate() {
-            for d in 0..3 {
-                x[4 + k][d] = 0.5 * (v[p][d] + v[q][d]);
-            }
-        }
-        x
+        reference_nodes()
     }
 
     #[test]
