@@ -149,8 +149,8 @@ fn tet10_with_an_inverted_corner_is_refused_by_the_assembly_plan() {
     }
     let mesh = TetMesh::new(nodes, ElementOrder::Tet10, (0..10).collect()).unwrap();
     let err = AssemblyPlan::new(&mesh, &DofMap::all_free(10))
-        .err()
-        .expect("an inverted Tet10 must be refused")
+        .map(|_| ())
+        .expect_err("an inverted Tet10 must be refused")
         .to_string();
     assert!(
         err.contains("element 0") && err.contains("Jacobian"),

@@ -45,18 +45,18 @@ fn assert_same(a: &TetMesh, b: &TetMesh, what: &str) {
     let keys =
         |m: &std::collections::BTreeMap<String, Vec<usize>>| m.keys().cloned().collect::<Vec<_>>();
     assert_eq!(
-        keys(&a.node_sets()),
-        keys(&b.node_sets()),
+        keys(a.node_sets()),
+        keys(b.node_sets()),
         "{what}: node set names"
     );
     assert_eq!(
-        keys(&a.face_sets()),
-        keys(&b.face_sets()),
+        keys(a.face_sets()),
+        keys(b.face_sets()),
         "{what}: face set names"
     );
     assert_eq!(
-        keys(&a.element_sets()),
-        keys(&b.element_sets()),
+        keys(a.element_sets()),
+        keys(b.element_sets()),
         "{what}: element set names"
     );
     for (k, v) in a.node_sets() {

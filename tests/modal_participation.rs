@@ -44,7 +44,7 @@ fn free_free_rigid_modes_carry_the_whole_mass_and_inertia() {
     // Rotations about the tube's centre: the closed-form inertia of a hollow cylinder.
     let (ro, ri, len) = (0.009, 0.004, 0.025);
     let r = dm
-        .rigid_influence(&mesh.nodes(), [0.0, 0.0, 0.5 * len])
+        .rigid_influence(mesh.nodes(), [0.0, 0.0, 0.5 * len])
         .unwrap();
     let p = participation(
         m.as_ref(),
@@ -104,7 +104,7 @@ fn clamped_effective_masses_sum_to_the_moving_mass_and_match_a_dense_solve() {
     let (k, m) = assemble(&mesh, &tissue(), &dm).unwrap();
     // Translations and rotations about the bore's centre (on the axis, at mid-length).
     let r = dm
-        .rigid_influence(&mesh.nodes(), [0.0, 0.0, 0.0125])
+        .rigid_influence(mesh.nodes(), [0.0, 0.0, 0.0125])
         .unwrap();
     let (lambda, phi) = dense_modes(&k, &m);
     let all = participation(m.as_ref(), phi.as_ref(), r.as_ref(), faer::Par::Seq).unwrap();

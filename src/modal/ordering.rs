@@ -9,6 +9,9 @@
 //! the issue-9 study (see `benches/compare/README.md`): the nested dissection factors faster
 //! than AMD at every size from 6k DOFs up and stores fewer factor values from ~15k up.
 
+// Index loops over supervariables mirror the CSR arrays METIS takes.
+#![allow(clippy::needless_range_loop)]
+
 use faer::sparse::SymbolicSparseColMatRef;
 
 use super::eigen::EigenError;
@@ -96,7 +99,7 @@ pub(crate) fn nested_dissection(
             iperm.as_mut_ptr(),
         )
     };
-    if status != metis_sys::rstatus_et_METIS_OK as i32 {
+    if status != metis_sys::rstatus_et_METIS_OK {
         return Err(EigenError::Factorization(format!(
             "METIS nested dissection failed (status {status})"
         )));

@@ -212,7 +212,7 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
     // clamped sets these modes carry (the measure of what the truncation keeps).
     let about = about.unwrap_or_else(|| mean_position(&mesh, &dofmap));
     let influence = dofmap
-        .rigid_influence(&mesh.nodes(), about)
+        .rigid_influence(mesh.nodes(), about)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let part = participation(
         m.as_ref(),
