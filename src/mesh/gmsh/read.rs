@@ -1,100 +1,10 @@
-//! Gmsh MSH files: reader for ASCII MSH 4.1 and 2.x (2.0–2.2), writers for 4.1 and 2.2.
-//!
-//! Reading: linear (type 4) or quadratic (type 11) tetrahedra become the elements (one order
-//! per mesh). Physical groups become named sets: a volume group gives an element set and the
-//! node set of its elements' nodes; a surface group gives a face set (from its triangles, type 2
-//! or 9) and the node set of its faces; a point group (type 15 elements) gives exactly that node
-//! set, replacing one derived from a surface or volume group of the same name. Unnamed groups
-//! are called `point_<tag>`, `surface_<tag>`, `volume_<tag>`. If any tetrahedron is in a
-//! physical volume, tetrahedra outside every physical volume are dropped (Gmsh's own
-//! convention); otherwise all are read. Everything else (lines, quads, ...) is skipped and
-//! counted in [`ReadReport`]. Node tags are mapped to dense zero-based indices in increasing
-//! tag order, elements are ordered by tag, and nodes used by no tetrahedron are dropped.
-//!
-//! Writing: all nodes, tetrahedra in mesh order, one surface per face set, one volume per
-//! distinct combination of element sets, and a point group for each node set that is not
-//! exactly the node set derived from the face/element set of the same name. Coordinates are
-//! printed in shortest round-trip form, so write → read reproduces the mesh bit for bit.
+//! The MSH section parsers (4.1 and 2.x) and the assembly of the mesh from what they read.
 
-use super::{ElementOrder, MeshError, TetMesh};
-use std::collections::{BTreeMap, BTreeSet, HashMap};
-use std::fmt;
-use std::io::Write;
-use std::path::Path;
-
-/// What [`parse_msh`] read and what it left out.
-#[derive(Clone, Debug, Default, PartialEq, Eq)]
-pub struct ReadReport {
-    /// Format version as written in the file (e.g. "4.1", "2.2").
-    pub version: String,
-    /// Elements not used, counted by Gmsh element type number (e.g. 1 = 2-node line,
-    /// 15 = point, 2/9 = triangles that are in no physical surface).
-    pub skipped: BTreeMap<i32, usize>,
-    /// Nodes that no tetrahedron uses (dropped).
-    pub unused_nodes: usize,
-    /// Tetrahedra dropped because they are in no physical volume while others are.
-    pub tets_outside_physical_volumes: usize,
-    /// Triangles of physical surfaces dropped because a node of theirs belongs to no
-    /// tetrahedron that was read.
-    pub dropped_faces: usize,
-    /// Boundary triangles whose node order was reversed so that their normal points out of
-    /// the body (Gmsh orients triangles by the surface's parametrisation, not outwards).
-    pub flipped_faces: usize,
-}
-
-impl fmt::Display for ReadReport {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "MSH {}", self.version)?;
-        if !self.skipped.is_empty() {
-            let s: Vec<String> = self
-                .skipped
-                .iter()
-                .map(|(t, n)| format!("{n} of type {t}"))
-                .collect();
-            write!(f, "; skipped elements: {}", s.join(", "))?;
-        }
-        if self.unused_nodes > 0 {
-            write!(f, "; {} unused nodes dropped", self.unused_nodes)?;
-        }
-        if self.tets_outside_physical_volumes > 0 {
-            write!(
-                f,
-                "; {} tetrahedra outside physical volumes dropped",
-                self.tets_outside_physical_volumes
-            )?;
-        }
-        if self.flipped_faces > 0 {
-            write!(f, "; {} faces turned outward", self.flipped_faces)?;
-        }
-        if self.dropped_faces > 0 {
-            write!(
-                f,
-                "; {} faces on no read tetrahedron dropped",
-                self.dropped_faces
-            )?;
-        }
-        Ok(())
-    }
-}
-
-/// Reads an ASCII MSH 4.1 or 2.x file (see the module docs for what becomes what) and checks
-/// that every element is positively oriented.
-pub fn read_msh(path: &Path) -> Result<TetMesh, MeshError> {
-    let bytes = std::fs::read(path).map_err(|source| MeshError::Io {
-        file: path.display().to_string(),
-        source,
-    })?;
-    // Binary files are not UTF-8 past their header; the lossy text still has the header, so
-    // the reader reports "binary" rather than a garbled number.
-    let text = String::from_utf8_lossy(&bytes);
-    parse_msh(&text, &path.display().to_string()).map(|(m, _)| m)
-}
-
-/// Parses the text of an ASCII MSH 4.1 or 2.x file; `file_name` is used in error messages.
-/// Returns the mesh and a report of what was skipped.
-pub fn parse_msh(text: &str, file_name: &str) -> Result<(TetMesh, ReadReport), MeshError> {
-    Parser::new(text, file_name).parse()
-}
+use super::ReadReport;
+use super::sets;
+use super::tokens::{Tokens, parse_error, truncate};
+use crate::mesh::{ElementOrder, MeshError, TetMesh};
+use std::collections::{BTreeMap, HashMap};
 
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
 enum Version {
@@ -161,7 +71,8 @@ struct RawElement {
     line: usize,
 }
 
-struct Parser<'a> {
+/// The state of one read: the lines, what the sections held so far.
+pub(super) struct Parser<'a> {
     file: &'a str,
     lines: Vec<&'a str>,
     pos: usize,
@@ -190,63 +101,18 @@ struct Blocks {
     total: usize,
 }
 
-/// Tokens of one line, with errors that name the line.
-struct Tokens<'a> {
-    it: std::str::SplitWhitespace<'a>,
-    line: usize,
-    file: &'a str,
-}
+/// Elements of one kind with their physical tags.
+type Tagged<'e> = Vec<(&'e RawElement, Vec<i64>)>;
 
-fn parse_error(file: &str, line: usize, message: impl Into<String>) -> MeshError {
-    MeshError::Parse {
-        file: file.to_string(),
-        line,
-        message: message.into(),
-    }
-}
-
-impl<'a> Tokens<'a> {
-    fn next<T: std::str::FromStr>(&mut self, what: &str) -> Result<T, MeshError> {
-        match self.it.next() {
-            None => Err(parse_error(
-                self.file,
-                self.line,
-                format!("line ends before {what}"),
-            )),
-            Some(t) => t
-                .parse::<T>()
-                .map_err(|_| parse_error(self.file, self.line, format!("malformed {what} `{t}`"))),
-        }
-    }
-    fn coord(&mut self, what: &str) -> Result<f64, MeshError> {
-        let v: f64 = self.next(what)?;
-        if v.is_finite() {
-            Ok(v)
-        } else {
-            Err(parse_error(
-                self.file,
-                self.line,
-                format!("non-finite {what} `{v}`"),
-            ))
-        }
-    }
-    fn count(&mut self) -> usize {
-        self.it.by_ref().count()
-    }
-    fn end(&mut self, what: &str) -> Result<(), MeshError> {
-        match self.it.next() {
-            None => Ok(()),
-            Some(t) => Err(parse_error(
-                self.file,
-                self.line,
-                format!("unexpected `{t}` after {what}"),
-            )),
-        }
-    }
+/// The elements a mesh is made of, by kind (see [`Parser::used_elements`]).
+struct UsedElements<'e> {
+    tets: Tagged<'e>,
+    tris: Tagged<'e>,
+    points: Tagged<'e>,
 }
 
 impl<'a> Parser<'a> {
-    fn new(text: &'a str, file: &'a str) -> Self {
+    pub(super) fn new(text: &'a str, file: &'a str) -> Self {
         Parser {
             file,
             lines: text.lines().collect(),
@@ -288,11 +154,7 @@ impl<'a> Parser<'a> {
 
     fn tokens(&mut self, what: &str) -> Result<Tokens<'a>, MeshError> {
         let (n, l) = self.line(what)?;
-        Ok(Tokens {
-            it: l.split_whitespace(),
-            line: n,
-            file: self.file,
-        })
+        Ok(Tokens::new(l, n, self.file))
     }
 
     fn expect_end(&mut self, section: &str, hint: &str) -> Result<(), MeshError> {
@@ -307,7 +169,8 @@ impl<'a> Parser<'a> {
         }
     }
 
-    fn parse(mut self) -> Result<(TetMesh, ReadReport), MeshError> {
+    /// Reads every section, then builds the mesh.
+    pub(super) fn parse(mut self) -> Result<(TetMesh, ReadReport), MeshError> {
         let mut first = true;
         while let Some((n, l)) = self.next_nonblank() {
             if first && l != "$MeshFormat" {
@@ -428,11 +291,7 @@ impl<'a> Parser<'a> {
         t.end("the number of physical names")?;
         for _ in 0..count {
             let (n, l) = self.line("a physical name")?;
-            let mut t = Tokens {
-                it: l.split_whitespace(),
-                line: n,
-                file: self.file,
-            };
+            let mut t = Tokens::new(l, n, self.file);
             let dim: i32 = t.next("physical dimension")?;
             let tag: i64 = t.next("physical tag")?;
             // The name is the quoted rest of the line and may contain spaces.
@@ -712,6 +571,9 @@ impl<'a> Parser<'a> {
         })
     }
 
+    /// Builds the mesh from what the sections held, stage by stage: the element order, the
+    /// elements that count (by kind, with their physical groups), the node numbering and the
+    /// mesh, the orientation check, then the named sets.
     fn finish(self) -> Result<(TetMesh, ReadReport), MeshError> {
         let Some(_) = self.seen_nodes else {
             return Err(self.err(self.lines.len(), "no $Nodes section"));
@@ -724,8 +586,19 @@ impl<'a> Parser<'a> {
             skipped: self.skipped.clone(),
             ..Default::default()
         };
+        let tag_pos = self.node_positions()?;
+        let (order, tet_kind, tri_kind) = self.element_order(elements_line)?;
+        let used = self.used_elements(tet_kind, tri_kind, &mut report)?;
+        let (mut mesh, index) = self.build_mesh(order, &used.tets, &tag_pos, &mut report)?;
+        self.check_orientation(&mesh, &used.tets)?;
+        let groups = self.membership(order, used, &tag_pos, &index, &mut report)?;
+        report.flipped_faces =
+            sets::attach(&mut mesh, groups, |dim, tag| self.group_name(dim, tag));
+        Ok((mesh, report))
+    }
 
-        // Node tag → position in the file.
+    /// Node tag → position in the file; a repeated tag is an error naming both lines.
+    fn node_positions(&self) -> Result<HashMap<u64, usize>, MeshError> {
         let mut tag_pos: HashMap<u64, usize> = HashMap::with_capacity(self.node_tags.len());
         for (i, &t) in self.node_tags.iter().enumerate() {
             if let Some(prev) = tag_pos.insert(t, i) {
@@ -738,8 +611,27 @@ impl<'a> Parser<'a> {
                 ));
             }
         }
+        Ok(tag_pos)
+    }
 
-        // The order is fixed by the first tetrahedron; any other order is an error.
+    /// The file position of node tag `nt` of element `e`, or an error naming the element.
+    fn node_pos(
+        &self,
+        tag_pos: &HashMap<u64, usize>,
+        e: &RawElement,
+        nt: u64,
+    ) -> Result<usize, MeshError> {
+        tag_pos.get(&nt).copied().ok_or_else(|| {
+            self.err(
+                e.line,
+                format!("element {} references unknown node tag {nt}", e.tag),
+            )
+        })
+    }
+
+    /// The element order, fixed by the first tetrahedron (any other order is an error), with
+    /// the kinds of its tetrahedra and of its boundary triangles.
+    fn element_order(&self, elements_line: usize) -> Result<(ElementOrder, Kind, Kind), MeshError> {
         let first_tet = self
             .elements
             .iter()
@@ -774,11 +666,22 @@ impl<'a> Parser<'a> {
                 ),
             ));
         }
+        Ok((order, tet_kind, tri_kind))
+    }
 
-        // Group elements by kind with resolved physical tags.
-        let mut tets: Vec<(&RawElement, Vec<i64>)> = Vec::new();
-        let mut tris: Vec<(&RawElement, Vec<i64>)> = Vec::new();
-        let mut points: Vec<(&RawElement, Vec<i64>)> = Vec::new();
+    /// The elements that make the mesh, by kind, each with its resolved physical tags, sorted
+    /// by tag with repeats merged: the tetrahedra (only those in a physical volume when any
+    /// is), and the triangles and points of physical groups (those in none are counted as
+    /// skipped).
+    fn used_elements(
+        &self,
+        tet_kind: Kind,
+        tri_kind: Kind,
+        report: &mut ReadReport,
+    ) -> Result<UsedElements<'_>, MeshError> {
+        let mut tets: Tagged<'_> = Vec::new();
+        let mut tris: Tagged<'_> = Vec::new();
+        let mut points: Tagged<'_> = Vec::new();
         for e in &self.elements {
             let phys = self.phys_of(e);
             match e.kind {
@@ -815,22 +718,29 @@ impl<'a> Parser<'a> {
             tets.retain(|(_, p)| !p.is_empty());
             report.tets_outside_physical_volumes = before - tets.len();
         }
-        let tets = self.merge_duplicates(tets)?;
-        let tris = self.merge_duplicates(tris)?;
-        let points = self.merge_duplicates(points)?;
+        Ok(UsedElements {
+            tets: self.merge_duplicates(tets)?,
+            tris: self.merge_duplicates(tris)?,
+            points: self.merge_duplicates(points)?,
+        })
+    }
 
-        // Resolve node tags of the tetrahedra, then number the used nodes by increasing tag.
+    /// Resolves the tetrahedra's node tags, numbers the used nodes by increasing tag and
+    /// builds the mesh. Returns it with the map file position → mesh node (`usize::MAX` for a
+    /// node no tetrahedron uses).
+    fn build_mesh(
+        &self,
+        order: ElementOrder,
+        tets: &Tagged<'_>,
+        tag_pos: &HashMap<u64, usize>,
+        report: &mut ReadReport,
+    ) -> Result<(TetMesh, Vec<usize>), MeshError> {
         let npe = order.nodes_per_element();
         let mut used = vec![false; self.node_tags.len()];
         let mut conn_pos: Vec<usize> = Vec::with_capacity(tets.len() * npe);
-        for (e, _) in &tets {
+        for (e, _) in tets {
             for &nt in &self.elem_nodes[e.start..e.start + npe] {
-                let p = *tag_pos.get(&nt).ok_or_else(|| {
-                    self.err(
-                        e.line,
-                        format!("element {} references unknown node tag {nt}", e.tag),
-                    )
-                })?;
+                let p = self.node_pos(tag_pos, e, nt)?;
                 used[p] = true;
                 conn_pos.push(p);
             }
@@ -844,10 +754,14 @@ impl<'a> Parser<'a> {
         }
         let nodes: Vec<[f64; 3]> = order_by_tag.iter().map(|&i| self.node_coords[i]).collect();
         let elements: Vec<usize> = conn_pos.iter().map(|&p| index[p]).collect();
-        let mut mesh = TetMesh::new(nodes, order, elements)?;
+        Ok((TetMesh::new(nodes, order, elements)?, index))
+    }
+
+    /// Every element must be positively oriented; the error names the Gmsh element and line.
+    fn check_orientation(&self, mesh: &TetMesh, tets: &Tagged<'_>) -> Result<(), MeshError> {
         for (e, (raw, _)) in tets.iter().enumerate() {
             if let Err(MeshError::InvertedElement { detail, .. }) =
-                super::quality::check_element_orientation(&mesh, e)
+                crate::mesh::quality::check_element_orientation(mesh, e)
             {
                 return Err(MeshError::InvertedElement {
                     element: e,
@@ -858,90 +772,49 @@ impl<'a> Parser<'a> {
                 });
             }
         }
+        Ok(())
+    }
 
-        // Named sets. Node sets from surfaces and volumes are unions; point groups replace.
-        let mut node_sets: BTreeMap<String, BTreeSet<usize>> = BTreeMap::new();
-        let mut face_sets: BTreeMap<String, Vec<usize>> = BTreeMap::new();
-        let mut element_sets: BTreeMap<String, Vec<usize>> = BTreeMap::new();
-        let mut point_sets: BTreeMap<String, BTreeSet<usize>> = BTreeMap::new();
-        // Declared but empty groups still give (empty) sets.
+    /// The physical-group membership of the used elements in mesh numbering: the declared
+    /// groups (empty ones too), the volumes of each element, the faces whose nodes are all in
+    /// the mesh (the others are counted as dropped) and the nodes of the point elements.
+    fn membership(
+        &self,
+        order: ElementOrder,
+        used: UsedElements<'_>,
+        tag_pos: &HashMap<u64, usize>,
+        index: &[usize],
+        report: &mut ReadReport,
+    ) -> Result<sets::Membership, MeshError> {
         let mut declared: Vec<(i32, i64)> = self.names.keys().copied().collect();
         for ((d, _), ps) in &self.entity_phys {
             declared.extend(ps.iter().map(|&p| (*d, p)));
         }
-        for (dim, tag) in declared {
-            let name = self.group_name(dim, tag);
-            match dim {
-                0 => {
-                    point_sets.entry(name).or_default();
-                }
-                2 => {
-                    face_sets.entry(name.clone()).or_default();
-                    node_sets.entry(name).or_default();
-                }
-                3 => {
-                    element_sets.entry(name.clone()).or_default();
-                    node_sets.entry(name).or_default();
-                }
-                _ => {}
-            }
-        }
-        for (e, (_, phys)) in tets.iter().enumerate() {
-            for &p in phys {
-                let name = self.group_name(3, p);
-                element_sets.entry(name.clone()).or_default().push(e);
-                node_sets.entry(name).or_default().extend(mesh.element(e));
-            }
-        }
         let npf = order.nodes_per_face();
-        'faces: for (raw, phys) in &tris {
+        let mut faces = Vec::with_capacity(used.tris.len());
+        'faces: for (raw, phys) in used.tris {
             let mut face = Vec::with_capacity(npf);
             for &nt in &self.elem_nodes[raw.start..raw.start + npf] {
-                let p = *tag_pos.get(&nt).ok_or_else(|| {
-                    self.err(
-                        raw.line,
-                        format!("element {} references unknown node tag {nt}", raw.tag),
-                    )
-                })?;
+                let p = self.node_pos(tag_pos, raw, nt)?;
                 if index[p] == usize::MAX {
                     report.dropped_faces += 1;
                     continue 'faces;
                 }
                 face.push(index[p]);
             }
-            for &p in phys {
-                let name = self.group_name(2, p);
-                node_sets.entry(name.clone()).or_default().extend(&face);
-                face_sets.entry(name).or_default().extend(&face);
-            }
+            faces.push((face, phys));
         }
-        for (raw, phys) in &points {
-            let nt = self.elem_nodes[raw.start];
-            let p = *tag_pos.get(&nt).ok_or_else(|| {
-                self.err(
-                    raw.line,
-                    format!("element {} references unknown node tag {nt}", raw.tag),
-                )
-            })?;
-            for &g in phys {
-                let set = point_sets.entry(self.group_name(0, g)).or_default();
-                if index[p] != usize::MAX {
-                    set.insert(index[p]);
-                }
-            }
+        let mut points = Vec::with_capacity(used.points.len());
+        for (raw, phys) in used.points {
+            let p = self.node_pos(tag_pos, raw, self.elem_nodes[raw.start])?;
+            points.push(((index[p] != usize::MAX).then_some(index[p]), phys));
         }
-        node_sets.extend(point_sets);
-        for (name, s) in node_sets {
-            mesh.node_sets.insert(name, s.into_iter().collect());
-        }
-        for v in element_sets.values_mut() {
-            v.sort_unstable();
-            v.dedup();
-        }
-        report.flipped_faces = orient_outward(&mesh, &mut face_sets);
-        mesh.face_sets = face_sets;
-        mesh.element_sets = element_sets;
-        Ok((mesh, report))
+        Ok(sets::Membership {
+            declared,
+            volumes: used.tets.into_iter().map(|(_, phys)| phys).collect(),
+            faces,
+            points,
+        })
     }
 
     /// Sorts elements by tag and merges repeated tags (MSH 2.x repeats an element once per
@@ -980,410 +853,4 @@ impl<'a> Parser<'a> {
         }
         Ok(out)
     }
-}
-
-/// Reverses the faces (of any set) that lie on the boundary but point into the body, and
-/// returns how many it reversed. Interior faces (between two elements) are left as they are.
-fn orient_outward(mesh: &TetMesh, face_sets: &mut BTreeMap<String, Vec<usize>>) -> usize {
-    let mut outward: HashMap<[usize; 3], [usize; 3]> = HashMap::new();
-    for (e, f) in mesh.boundary_faces() {
-        let conn = mesh.element(e);
-        let v = super::TET_FACES[f].map(|i| conn[i]);
-        let mut key = v;
-        key.sort_unstable();
-        outward.insert(key, v);
-    }
-    let npf = mesh.order.nodes_per_face();
-    let mut flipped = 0;
-    for faces in face_sets.values_mut() {
-        for f in faces.chunks_exact_mut(npf) {
-            let mut key = [f[0], f[1], f[2]];
-            key.sort_unstable();
-            let Some(o) = outward.get(&key) else {
-                continue;
-            };
-            let same = (0..3).any(|k| (0..3).all(|i| f[(i + k) % 3] == o[i]));
-            if !same {
-                // (0, 2, 1) with the midside nodes of edges 02, 21, 10.
-                f.swap(1, 2);
-                if npf == 6 {
-                    f.swap(3, 5);
-                }
-                flipped += 1;
-            }
-        }
-    }
-    flipped
-}
-
-fn truncate(s: &str) -> String {
-    if s.chars().count() > 40 {
-        format!("{}...", s.chars().take(40).collect::<String>())
-    } else {
-        s.to_string()
-    }
-}
-
-// ---------------------------------------------------------------------------------------
-// Writers
-
-/// A physical group to write: dimension, tag, name.
-struct Group {
-    dim: i32,
-    tag: i64,
-    name: String,
-}
-
-/// What both writers need: the groups and, per element, the volume groups it belongs to.
-struct Plan {
-    groups: Vec<Group>,
-    /// (face set name, physical tag).
-    surfaces: Vec<(String, i64)>,
-    /// Distinct sorted lists of volume physical tags; entity tag = index + 1.
-    volume_entities: Vec<Vec<i64>>,
-    /// Volume entity (index into `volume_entities`) of each element.
-    element_entity: Vec<usize>,
-    /// (node set name, physical tag) of node sets written as point groups.
-    points: Vec<(String, i64)>,
-}
-
-fn plan(mesh: &TetMesh) -> Result<Plan, MeshError> {
-    let mut groups = Vec::new();
-    let mut tag = 0i64;
-    let mut surfaces = Vec::new();
-    for name in mesh.face_sets.keys() {
-        tag += 1;
-        groups.push(Group {
-            dim: 2,
-            tag,
-            name: name.clone(),
-        });
-        surfaces.push((name.clone(), tag));
-    }
-    let n_el = mesh.n_elements();
-    let mut member: Vec<Vec<i64>> = vec![Vec::new(); n_el];
-    for (name, els) in &mesh.element_sets {
-        tag += 1;
-        groups.push(Group {
-            dim: 3,
-            tag,
-            name: name.clone(),
-        });
-        for &e in els {
-            let slot = member
-                .get_mut(e)
-                .ok_or_else(|| MeshError::InvalidParameter {
-                    name: format!("element set `{name}`"),
-                    reason: format!("element {e} does not exist ({n_el} elements)"),
-                })?;
-            slot.push(tag);
-        }
-    }
-    if !mesh.element_sets.is_empty()
-        && let Some(e) = member.iter().position(|m| m.is_empty())
-    {
-        return Err(MeshError::InvalidParameter {
-            name: "element_sets".into(),
-            reason: format!(
-                "element {e} is in no element set; Gmsh readers drop such elements when others \
-                 are in physical volumes, so add it to a set (e.g. `volume`)"
-            ),
-        });
-    }
-    let mut entity_of: BTreeMap<Vec<i64>, usize> = BTreeMap::new();
-    let mut volume_entities = Vec::new();
-    let mut element_entity = Vec::with_capacity(n_el);
-    for m in member {
-        let next = volume_entities.len();
-        let id = *entity_of.entry(m.clone()).or_insert(next);
-        if id == next {
-            volume_entities.push(m);
-        }
-        element_entity.push(id);
-    }
-    if volume_entities.is_empty() {
-        volume_entities.push(Vec::new());
-    }
-    // A node set needs its own point group unless reading reproduces it from the surface and
-    // volume groups of the same name.
-    let mut points = Vec::new();
-    for (name, set) in &mesh.node_sets {
-        let has_face = mesh.face_sets.get(name);
-        let has_el = mesh.element_sets.get(name);
-        let derived = if has_face.is_none() && has_el.is_none() {
-            None
-        } else {
-            let mut d: BTreeSet<usize> = BTreeSet::new();
-            if let Some(f) = has_face {
-                d.extend(f);
-            }
-            if let Some(els) = has_el {
-                for &e in els {
-                    d.extend(mesh.element(e));
-                }
-            }
-            Some(d)
-        };
-        let same = derived.is_some_and(|d| d.len() == set.len() && d.iter().eq(set.iter()));
-        if !same {
-            if let Some(&bad) = set.iter().find(|&&n| n >= mesh.n_nodes()) {
-                return Err(MeshError::InvalidParameter {
-                    name: format!("node set `{name}`"),
-                    reason: format!("node {bad} does not exist ({} nodes)", mesh.n_nodes()),
-                });
-            }
-            tag += 1;
-            groups.push(Group {
-                dim: 0,
-                tag,
-                name: name.clone(),
-            });
-            points.push((name.clone(), tag));
-        }
-    }
-    for (name, faces) in &mesh.face_sets {
-        if let Some(&bad) = faces.iter().find(|&&n| n >= mesh.n_nodes()) {
-            return Err(MeshError::InvalidParameter {
-                name: format!("face set `{name}`"),
-                reason: format!("node {bad} does not exist ({} nodes)", mesh.n_nodes()),
-            });
-        }
-        if faces.len() % mesh.order.nodes_per_face() != 0 {
-            return Err(MeshError::InvalidParameter {
-                name: format!("face set `{name}`"),
-                reason: format!(
-                    "length {} is not a multiple of {}",
-                    faces.len(),
-                    mesh.order.nodes_per_face()
-                ),
-            });
-        }
-    }
-    for g in &groups {
-        if g.name.contains('"') || g.name.contains('\n') {
-            return Err(MeshError::InvalidParameter {
-                name: format!("set `{}`", g.name),
-                reason: "a Gmsh physical name cannot contain `\"` or a line break".into(),
-            });
-        }
-    }
-    Ok(Plan {
-        groups,
-        surfaces,
-        volume_entities,
-        element_entity,
-        points,
-    })
-}
-
-fn write_header(w: &mut dyn Write, version: &str, groups: &[Group]) -> std::io::Result<()> {
-    writeln!(w, "$MeshFormat\n{version} 0 8\n$EndMeshFormat")?;
-    if !groups.is_empty() {
-        writeln!(w, "$PhysicalNames\n{}", groups.len())?;
-        for g in groups {
-            writeln!(w, "{} {} \"{}\"", g.dim, g.tag, g.name)?;
-        }
-        writeln!(w, "$EndPhysicalNames")?;
-    }
-    Ok(())
-}
-
-fn bbox(mesh: &TetMesh) -> [f64; 6] {
-    let mut b = [0.0; 6];
-    if let Some(p0) = mesh.nodes.first() {
-        b = [p0[0], p0[1], p0[2], p0[0], p0[1], p0[2]];
-    }
-    for p in &mesh.nodes {
-        for a in 0..3 {
-            b[a] = b[a].min(p[a]);
-            b[a + 3] = b[a + 3].max(p[a]);
-        }
-    }
-    b
-}
-
-fn write_nodes_of(w: &mut dyn Write, conn: &[usize]) -> std::io::Result<()> {
-    for n in conn {
-        write!(w, " {}", n + 1)?;
-    }
-    writeln!(w)
-}
-
-/// Writes `mesh` as ASCII MSH 4.1 (atomically, see [`crate::io::write_atomic`]): face sets as
-/// physical surfaces, element sets as physical volumes, other node sets as physical points
-/// (one point entity per set holding all its nodes, which Gmsh's GUI may not display but
-/// which [`read_msh`] reads). Node and element tags are index + 1.
-pub fn write_msh41(mesh: &TetMesh, path: &Path) -> Result<(), MeshError> {
-    let plan = plan(mesh)?;
-    let npf = mesh.order.nodes_per_face();
-    let (tet_type, tri_type) = match mesh.order {
-        ElementOrder::Tet4 => (4, 2),
-        ElementOrder::Tet10 => (11, 9),
-    };
-    crate::io::write_atomic(path, |w| {
-        write_header(w, "4.1", &plan.groups)?;
-        let b = bbox(mesh);
-        let bb = format!(
-            "{:e} {:e} {:e} {:e} {:e} {:e}",
-            b[0], b[1], b[2], b[3], b[4], b[5]
-        );
-        writeln!(
-            w,
-            "$Entities\n{} 0 {} {}",
-            plan.points.len(),
-            plan.surfaces.len(),
-            plan.volume_entities.len()
-        )?;
-        for (i, (name, tag)) in plan.points.iter().enumerate() {
-            let p = mesh.node_sets[name]
-                .first()
-                .map_or([0.0; 3], |&n| mesh.nodes[n]);
-            writeln!(w, "{} {:e} {:e} {:e} 1 {tag}", i + 1, p[0], p[1], p[2])?;
-        }
-        for (i, (_, tag)) in plan.surfaces.iter().enumerate() {
-            writeln!(w, "{} {bb} 1 {tag} 0", i + 1)?;
-        }
-        for (i, phys) in plan.volume_entities.iter().enumerate() {
-            write!(w, "{} {bb} {}", i + 1, phys.len())?;
-            for p in phys {
-                write!(w, " {p}")?;
-            }
-            writeln!(w, " 0")?;
-        }
-        writeln!(w, "$EndEntities")?;
-
-        // All nodes in one block on volume entity 1: only the element blocks carry groups.
-        let n = mesh.n_nodes();
-        writeln!(w, "$Nodes")?;
-        if n == 0 {
-            writeln!(w, "0 0 0 0")?;
-        } else {
-            writeln!(w, "1 {n} 1 {n}\n3 1 0 {n}")?;
-            for i in 1..=n {
-                writeln!(w, "{i}")?;
-            }
-            for p in &mesh.nodes {
-                writeln!(w, "{:e} {:e} {:e}", p[0], p[1], p[2])?;
-            }
-        }
-        writeln!(w, "$EndNodes")?;
-
-        let n_el = mesh.n_elements();
-        let mut by_entity: Vec<Vec<usize>> = vec![Vec::new(); plan.volume_entities.len()];
-        for (e, &ent) in plan.element_entity.iter().enumerate() {
-            by_entity[ent].push(e);
-        }
-        let face_blocks: Vec<(usize, &Vec<usize>)> = plan
-            .surfaces
-            .iter()
-            .enumerate()
-            .map(|(i, (name, _))| (i + 1, &mesh.face_sets[name]))
-            .filter(|(_, f)| !f.is_empty())
-            .collect();
-        let point_blocks: Vec<(usize, &Vec<usize>)> = plan
-            .points
-            .iter()
-            .enumerate()
-            .map(|(i, (name, _))| (i + 1, &mesh.node_sets[name]))
-            .filter(|(_, s)| !s.is_empty())
-            .collect();
-        let n_faces: usize = face_blocks.iter().map(|(_, f)| f.len() / npf).sum();
-        let n_points: usize = point_blocks.iter().map(|(_, s)| s.len()).sum();
-        let total = n_el + n_faces + n_points;
-        let n_blocks = by_entity.iter().filter(|v| !v.is_empty()).count()
-            + face_blocks.len()
-            + point_blocks.len();
-        writeln!(w, "$Elements\n{n_blocks} {total} {} {total}", total.min(1))?;
-        for (i, els) in by_entity.iter().enumerate() {
-            if els.is_empty() {
-                continue;
-            }
-            writeln!(w, "3 {} {tet_type} {}", i + 1, els.len())?;
-            for &e in els {
-                write!(w, "{}", e + 1)?;
-                write_nodes_of(w, mesh.element(e))?;
-            }
-        }
-        let mut next = n_el + 1;
-        for (ent, faces) in face_blocks {
-            writeln!(w, "2 {ent} {tri_type} {}", faces.len() / npf)?;
-            for f in faces.chunks_exact(npf) {
-                write!(w, "{next}")?;
-                write_nodes_of(w, f)?;
-                next += 1;
-            }
-        }
-        for (ent, set) in point_blocks {
-            writeln!(w, "0 {ent} 15 {}", set.len())?;
-            for &node in set {
-                writeln!(w, "{next} {}", node + 1)?;
-                next += 1;
-            }
-        }
-        writeln!(w, "$EndElements")
-    })?;
-    Ok(())
-}
-
-/// Writes `mesh` as ASCII MSH 2.2 (atomically): the same groups as [`write_msh41`]; an
-/// element in several element sets is repeated once per set with the same tag, as Gmsh does.
-pub fn write_msh22(mesh: &TetMesh, path: &Path) -> Result<(), MeshError> {
-    let plan = plan(mesh)?;
-    let npf = mesh.order.nodes_per_face();
-    let (tet_type, tri_type) = match mesh.order {
-        ElementOrder::Tet4 => (4, 2),
-        ElementOrder::Tet10 => (11, 9),
-    };
-    crate::io::write_atomic(path, |w| {
-        write_header(w, "2.2", &plan.groups)?;
-        writeln!(w, "$Nodes\n{}", mesh.n_nodes())?;
-        for (i, p) in mesh.nodes.iter().enumerate() {
-            writeln!(w, "{} {:e} {:e} {:e}", i + 1, p[0], p[1], p[2])?;
-        }
-        writeln!(w, "$EndNodes")?;
-        let n_el = mesh.n_elements();
-        let n_lines_tets: usize = plan
-            .element_entity
-            .iter()
-            .map(|&ent| plan.volume_entities[ent].len().max(1))
-            .sum();
-        let n_faces: usize = plan
-            .surfaces
-            .iter()
-            .map(|(name, _)| mesh.face_sets[name].len() / npf)
-            .sum();
-        let n_points: usize = plan
-            .points
-            .iter()
-            .map(|(name, _)| mesh.node_sets[name].len())
-            .sum();
-        writeln!(w, "$Elements\n{}", n_lines_tets + n_faces + n_points)?;
-        for e in 0..n_el {
-            let phys = &plan.volume_entities[plan.element_entity[e]];
-            if phys.is_empty() {
-                write!(w, "{} {tet_type} 2 0 1", e + 1)?;
-                write_nodes_of(w, mesh.element(e))?;
-            }
-            for p in phys {
-                write!(w, "{} {tet_type} 2 {p} {p}", e + 1)?;
-                write_nodes_of(w, mesh.element(e))?;
-            }
-        }
-        let mut next = n_el + 1;
-        for (name, p) in &plan.surfaces {
-            for f in mesh.face_sets[name].chunks_exact(npf) {
-                write!(w, "{next} {tri_type} 2 {p} {p}")?;
-                write_nodes_of(w, f)?;
-                next += 1;
-            }
-        }
-        for (name, p) in &plan.points {
-            for &node in &mesh.node_sets[name] {
-                writeln!(w, "{next} 15 2 {p} {p} {}", node + 1)?;
-                next += 1;
-            }
-        }
-        writeln!(w, "$EndElements")
-    })?;
-    Ok(())
 }
