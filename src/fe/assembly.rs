@@ -268,176 +268,19 @@ impl AssemblyPlan {
                 mesh_nodes: n_nodes,
             });
         }
-        let npe = mesh.nodes_per_element();
-        let ne = mesh.n_elements();
-
-        // Geometry check first, deterministic: the lowest bad element is reported.
-        let bad = (0..ne)
-            .into_par_iter()
-            .find_map_first(|e| check_mesh_element(mesh, &rules, e).err());
-        if let Some(err) = bad {
-            return Err(err);
-        }
-
-        // Node → element incidence (CSR).
-        let mut inc_ptr = vec![0usize; n_nodes + 1];
-        for &n in &mesh.elements {
-            inc_ptr[n + 1] += 1;
-        }
-        for i in 0..n_nodes {
-            inc_ptr[i + 1] += inc_ptr[i];
-        }
-        let mut inc = vec![0usize; mesh.elements.len()];
-        let mut fill = inc_ptr.clone();
-        for (e, conn) in mesh.element_iter().enumerate() {
-            for &n in conn {
-                inc[fill[n]] = e;
-                fill[n] += 1;
-            }
-        }
+        check_geometry(mesh, &rules)?;
+        let inc = Incidence::of(mesh);
         if let Some(node) =
-            (0..n_nodes).find(|&n| inc_ptr[n] == inc_ptr[n + 1] && !dofmap.is_node_fixed(n))
+            (0..n_nodes).find(|&n| inc.of_node(n).is_empty() && !dofmap.is_node_fixed(n))
         {
             return Err(FeError::OrphanNode { node });
         }
-
-        let comp_rank: Vec<[u8; 3]> = (0..n_nodes)
-            .map(|n| {
-                let mut r = [u8::MAX; 3];
-                let mut k = 0u8;
-                for (c, rc) in r.iter_mut().enumerate() {
-                    if dofmap.free_dof(n, c).is_some() {
-                        *rc = k;
-                        k += 1;
-                    }
-                }
-                r
-            })
-            .collect();
-        let n_free_of = |n: usize| comp_rank[n].iter().filter(|&&r| r != u8::MAX).count();
-
-        // Node graph: sorted neighbours (including the node itself) and, per neighbour, the
-        // offset of its row group inside a column of this node.
-        let adjacency: Vec<(Vec<usize>, Vec<u32>)> = (0..n_nodes)
-            .into_par_iter()
-            .map(|b| {
-                let mut adj: Vec<usize> = inc[inc_ptr[b]..inc_ptr[b + 1]]
-                    .iter()
-                    .flat_map(|&e| mesh.element(e).iter().copied())
-                    .collect();
-                adj.sort_unstable();
-                adj.dedup();
-                let mut off = Vec::with_capacity(adj.len());
-                let mut acc = 0usize;
-                for &a in &adj {
-                    off.push(acc as u32);
-                    acc += n_free_of(a);
-                }
-                (adj, off)
-            })
-            .collect();
-
-        // CSC pattern over the free DOFs. Every column of node b has the same rows: the free
-        // DOFs of b's neighbours, already sorted because free indices grow with (node, comp).
-        let n = dofmap.n_free();
-        let mut col_ptr = Vec::with_capacity(n + 1);
-        col_ptr.push(0usize);
-        let mut nnz = 0usize;
-        for (b, (adj, _)) in adjacency.iter().enumerate() {
-            let len: usize = adj.iter().map(|&a| n_free_of(a)).sum();
-            for _ in 0..n_free_of(b) {
-                nnz += len;
-                col_ptr.push(nnz);
-            }
-        }
-        let mut row_idx = Vec::with_capacity(nnz);
-        for (b, (adj, _)) in adjacency.iter().enumerate() {
-            let start = row_idx.len();
-            for &a in adj {
-                row_idx.extend((0..3).filter_map(|i| dofmap.free_dof(a, i)));
-            }
-            let end = row_idx.len();
-            for _ in 1..n_free_of(b) {
-                row_idx.extend_from_within(start..end);
-            }
-            if n_free_of(b) == 0 {
-                row_idx.truncate(start);
-            }
-        }
-        debug_assert_eq!(row_idx.len(), nnz);
-        let symbolic = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
-
-        // Flatten the node graph and record, per element and node pair, its adjacency entry.
-        let mut adj_ptr = Vec::with_capacity(n_nodes + 1);
-        adj_ptr.push(0usize);
-        for (a, _) in &adjacency {
-            adj_ptr.push(adj_ptr.last().unwrap() + a.len());
-        }
-        let n_adj = *adj_ptr.last().unwrap();
-        if n_adj > u32::MAX as usize {
-            return Err(FeError::Sparse(format!(
-                "node graph has {n_adj} entries, more than the 2^32 supported"
-            )));
-        }
-        let mut adj = Vec::with_capacity(n_adj);
-        let mut adj_row_off = Vec::with_capacity(n_adj);
-        for (a, off) in adjacency {
-            adj.extend(a);
-            adj_row_off.extend(off);
-        }
-        let mut pair_entry = vec![0u32; ne * npe * npe];
-        pair_entry
-            .par_chunks_mut(npe * npe)
-            .enumerate()
-            .for_each(|(e, out)| {
-                let conn = mesh.element(e);
-                for (b, &nb) in conn.iter().enumerate() {
-                    let row = &adj[adj_ptr[nb]..adj_ptr[nb + 1]];
-                    for (a, &na) in conn.iter().enumerate() {
-                        // Always found: a and b share element e.
-                        let p = row.binary_search(&na).unwrap_or(0);
-                        out[a * npe + b] = (adj_ptr[nb] + p) as u32;
-                    }
-                }
-            });
-
-        // Greedy colouring in element order: the smallest colour not used by any already
-        // coloured element sharing a node.
-        let mut colour = vec![usize::MAX; ne];
-        let mut stamp: Vec<usize> = Vec::new();
-        let mut n_colours = 0usize;
-        for e in 0..ne {
-            for &v in mesh.element(e) {
-                for &f in &inc[inc_ptr[v]..inc_ptr[v + 1]] {
-                    let c = colour[f];
-                    if c != usize::MAX {
-                        stamp[c] = e + 1;
-                    }
-                }
-            }
-            let c = (0..n_colours)
-                .find(|&c| stamp[c] != e + 1)
-                .unwrap_or(n_colours);
-            if c == n_colours {
-                n_colours += 1;
-                stamp.push(0);
-            }
-            colour[e] = c;
-        }
-        let mut colour_ptr = vec![0usize; n_colours + 1];
-        for &c in &colour {
-            colour_ptr[c + 1] += 1;
-        }
-        for c in 0..n_colours {
-            colour_ptr[c + 1] += colour_ptr[c];
-        }
-        let mut colour_elems = vec![0usize; ne];
-        let mut fill = colour_ptr.clone();
-        for (e, &c) in colour.iter().enumerate() {
-            colour_elems[fill[c]] = e;
-            fill[c] += 1;
-        }
-
+        let comp_rank = component_ranks(dofmap);
+        let adjacency = node_graph(mesh, &inc, &comp_rank);
+        let symbolic = csc_pattern(dofmap, &adjacency, &comp_rank);
+        let (adj_ptr, adj, adj_row_off) = flatten_graph(adjacency)?;
+        let pair_entry = pair_entries(mesh, &adj_ptr, &adj);
+        let (colour_ptr, colour_elems) = colour_elements(mesh, &inc);
         Ok(AssemblyPlan {
             order: mesh.order,
             rules,
@@ -522,7 +365,7 @@ impl AssemblyPlan {
         let (mut krest, mut mrest) = (&mut kv[..], &mut mv[..]);
         let mut col = 0usize;
         for b in 0..self.comp_rank.len() {
-            let nf = self.comp_rank[b].iter().filter(|&&r| r != u8::MAX).count();
+            let nf = n_free_components(&self.comp_rank[b]);
             if nf == 0 {
                 continue;
             }
@@ -617,6 +460,228 @@ impl AssemblyPlan {
             }
         }
     }
+}
+
+/// Geometry check of every element (det J > 0 at the quadrature points and, for Tet10, at the
+/// ten nodes), deterministic: the lowest-numbered bad element is reported.
+fn check_geometry(mesh: &TetMesh, rules: &ElementRules) -> Result<(), FeError> {
+    let bad = (0..mesh.n_elements())
+        .into_par_iter()
+        .find_map_first(|e| check_mesh_element(mesh, rules, e).err());
+    match bad {
+        Some(err) => Err(err),
+        None => Ok(()),
+    }
+}
+
+/// Node → element incidence (CSR): the elements of node n are `elems[ptr[n]..ptr[n + 1]]`,
+/// in increasing order.
+struct Incidence {
+    ptr: Vec<usize>,
+    elems: Vec<usize>,
+}
+
+impl Incidence {
+    fn of(mesh: &TetMesh) -> Self {
+        let n_nodes = mesh.n_nodes();
+        let mut ptr = vec![0usize; n_nodes + 1];
+        for &n in &mesh.elements {
+            ptr[n + 1] += 1;
+        }
+        for i in 0..n_nodes {
+            ptr[i + 1] += ptr[i];
+        }
+        let mut elems = vec![0usize; mesh.elements.len()];
+        let mut fill = ptr.clone();
+        for (e, conn) in mesh.element_iter().enumerate() {
+            for &n in conn {
+                elems[fill[n]] = e;
+                fill[n] += 1;
+            }
+        }
+        Incidence { ptr, elems }
+    }
+
+    fn of_node(&self, n: usize) -> &[usize] {
+        &self.elems[self.ptr[n]..self.ptr[n + 1]]
+    }
+}
+
+/// Per node, the rank of each component among the node's free components (`u8::MAX` if
+/// fixed).
+fn component_ranks(dofmap: &DofMap) -> Vec<[u8; 3]> {
+    (0..dofmap.n_nodes())
+        .map(|n| {
+            let mut r = [u8::MAX; 3];
+            let mut k = 0u8;
+            for (c, rc) in r.iter_mut().enumerate() {
+                if dofmap.free_dof(n, c).is_some() {
+                    *rc = k;
+                    k += 1;
+                }
+            }
+            r
+        })
+        .collect()
+}
+
+/// Number of free components of a node, from its component ranks.
+fn n_free_components(rank: &[u8; 3]) -> usize {
+    rank.iter().filter(|&&r| r != u8::MAX).count()
+}
+
+/// Node graph: per node, its sorted neighbours (itself included) and, per neighbour, the
+/// offset of the neighbour's row group inside a column of this node.
+fn node_graph(
+    mesh: &TetMesh,
+    inc: &Incidence,
+    comp_rank: &[[u8; 3]],
+) -> Vec<(Vec<usize>, Vec<u32>)> {
+    (0..mesh.n_nodes())
+        .into_par_iter()
+        .map(|b| {
+            let mut adj: Vec<usize> = inc
+                .of_node(b)
+                .iter()
+                .flat_map(|&e| mesh.element(e).iter().copied())
+                .collect();
+            adj.sort_unstable();
+            adj.dedup();
+            let mut off = Vec::with_capacity(adj.len());
+            let mut acc = 0usize;
+            for &a in &adj {
+                off.push(acc as u32);
+                acc += n_free_components(&comp_rank[a]);
+            }
+            (adj, off)
+        })
+        .collect()
+}
+
+/// CSC pattern over the free DOFs. Every column of node b has the same rows: the free DOFs
+/// of b's neighbours, already sorted because free indices grow with (node, comp).
+fn csc_pattern(
+    dofmap: &DofMap,
+    adjacency: &[(Vec<usize>, Vec<u32>)],
+    comp_rank: &[[u8; 3]],
+) -> SymbolicSparseColMat<usize> {
+    let n_free_of = |n: usize| n_free_components(&comp_rank[n]);
+    let n = dofmap.n_free();
+    let mut col_ptr = Vec::with_capacity(n + 1);
+    col_ptr.push(0usize);
+    let mut nnz = 0usize;
+    for (b, (adj, _)) in adjacency.iter().enumerate() {
+        let len: usize = adj.iter().map(|&a| n_free_of(a)).sum();
+        for _ in 0..n_free_of(b) {
+            nnz += len;
+            col_ptr.push(nnz);
+        }
+    }
+    let mut row_idx = Vec::with_capacity(nnz);
+    for (b, (adj, _)) in adjacency.iter().enumerate() {
+        let start = row_idx.len();
+        for &a in adj {
+            row_idx.extend((0..3).filter_map(|i| dofmap.free_dof(a, i)));
+        }
+        let end = row_idx.len();
+        for _ in 1..n_free_of(b) {
+            row_idx.extend_from_within(start..end);
+        }
+        if n_free_of(b) == 0 {
+            row_idx.truncate(start);
+        }
+    }
+    debug_assert_eq!(row_idx.len(), nnz);
+    SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx)
+}
+
+/// The node graph flattened to CSR: (`adj_ptr`, `adj`, `adj_row_off`); refused beyond 2³²
+/// entries (the scatter offsets are `u32`).
+type FlatGraph = (Vec<usize>, Vec<usize>, Vec<u32>);
+
+fn flatten_graph(adjacency: Vec<(Vec<usize>, Vec<u32>)>) -> Result<FlatGraph, FeError> {
+    let mut adj_ptr = Vec::with_capacity(adjacency.len() + 1);
+    adj_ptr.push(0usize);
+    for (a, _) in &adjacency {
+        adj_ptr.push(adj_ptr.last().unwrap() + a.len());
+    }
+    let n_adj = *adj_ptr.last().unwrap();
+    if n_adj > u32::MAX as usize {
+        return Err(FeError::Sparse(format!(
+            "node graph has {n_adj} entries, more than the 2^32 supported"
+        )));
+    }
+    let mut adj = Vec::with_capacity(n_adj);
+    let mut adj_row_off = Vec::with_capacity(n_adj);
+    for (a, off) in adjacency {
+        adj.extend(a);
+        adj_row_off.extend(off);
+    }
+    Ok((adj_ptr, adj, adj_row_off))
+}
+
+/// Per element and node pair (a, b), the adjacency entry (b, a) where its block accumulates
+/// (`npe²` entries per element, `[a·npe + b]`).
+fn pair_entries(mesh: &TetMesh, adj_ptr: &[usize], adj: &[usize]) -> Vec<u32> {
+    let npe = mesh.nodes_per_element();
+    let mut pair_entry = vec![0u32; mesh.n_elements() * npe * npe];
+    pair_entry
+        .par_chunks_mut(npe * npe)
+        .enumerate()
+        .for_each(|(e, out)| {
+            let conn = mesh.element(e);
+            for (b, &nb) in conn.iter().enumerate() {
+                let row = &adj[adj_ptr[nb]..adj_ptr[nb + 1]];
+                for (a, &na) in conn.iter().enumerate() {
+                    // Always found: a and b share element e.
+                    let p = row.binary_search(&na).unwrap_or(0);
+                    out[a * npe + b] = (adj_ptr[nb] + p) as u32;
+                }
+            }
+        });
+    pair_entry
+}
+
+/// Greedy colouring in element order: each element gets the smallest colour not used by an
+/// already coloured element sharing a node. Returns (`colour_ptr`, `colour_elems`): colour c
+/// holds `colour_elems[colour_ptr[c]..colour_ptr[c + 1]]`, in element order.
+fn colour_elements(mesh: &TetMesh, inc: &Incidence) -> (Vec<usize>, Vec<usize>) {
+    let ne = mesh.n_elements();
+    let mut colour = vec![usize::MAX; ne];
+    let mut stamp: Vec<usize> = Vec::new();
+    let mut n_colours = 0usize;
+    for e in 0..ne {
+        for &v in mesh.element(e) {
+            for &f in inc.of_node(v) {
+                let c = colour[f];
+                if c != usize::MAX {
+                    stamp[c] = e + 1;
+                }
+            }
+        }
+        let c = (0..n_colours)
+            .find(|&c| stamp[c] != e + 1)
+            .unwrap_or(n_colours);
+        if c == n_colours {
+            n_colours += 1;
+            stamp.push(0);
+        }
+        colour[e] = c;
+    }
+    let mut colour_ptr = vec![0usize; n_colours + 1];
+    for &c in &colour {
+        colour_ptr[c + 1] += 1;
+    }
+    for c in 0..n_colours {
+        colour_ptr[c + 1] += colour_ptr[c];
+    }
+    let mut colour_elems = vec![0usize; ne];
+    let mut fill = colour_ptr.clone();
+    for (e, &c) in colour.iter().enumerate() {
+        colour_elems[fill[c]] = e;
+        fill[c] += 1;
+    }
+    (colour_ptr, colour_elems)
 }
 
 /// Assembles K (N/m) and M (kg) of `mesh` over the free DOFs of `dofmap` with the default
