@@ -5,11 +5,12 @@
 //! checked before the first output file is written; every output is written atomically.
 use anyhow::{Context, bail};
 use clap::Args;
+use faer::sparse::SparseColMat;
 use modalflex::fe::{AssemblyPlan, DofMap, Material, element::mesh_volume, write_matrix_market};
 use modalflex::mesh::{TetMesh, gmsh, vtk};
 use modalflex::modal::eigen::{self, EigenOptions, ModeSelection, Modes};
 use modalflex::modal::ordering::FillOrdering;
-use modalflex::modal::participation;
+use modalflex::modal::{Participation, participation};
 use serde_json::json;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -79,45 +80,104 @@ pub struct ModesArgs {
     pub quiet: bool,
 }
 
-/// Runs the command.
+/// Runs the command: check the options, read the mesh, assemble, solve, then report and
+/// write what was asked.
 pub fn run(a: ModesArgs) -> anyhow::Result<()> {
-    // Options first, so that a typo costs no assembly.
-    let material = Material::new(a.youngs, a.poisson, a.density)
-        .map_err(|e| anyhow::anyhow!("{e}"))
-        .context("invalid material (--youngs, --poisson, --density)")?;
-    let selection = match (a.max_freq, a.count) {
-        (_, Some(0)) => bail!("--count must be at least 1"),
-        (_, Some(n)) => ModeSelection::Lowest { count: n },
-        (Some(f), None) if !(f.is_finite() && f > 0.0) => {
-            bail!("--max-freq must be a positive number of Hz, got {f}")
-        }
-        (Some(f), None) if !eigen::hz_to_lambda(f).is_finite() => {
-            bail!("--max-freq {f:e} Hz is too large: (2 pi f)^2 overflows to infinity")
-        }
-        (Some(f), None) => ModeSelection::BelowFrequency { max_hz: f },
-        (None, None) => ModeSelection::BelowFrequency { max_hz: 1500.0 },
-    };
-    if a.block_size == 0 {
-        bail!("--block-size must be at least 1");
-    }
-    if a.slice_modes < 2 {
-        bail!("--slice-modes must be at least 2");
-    }
-    let about = a
-        .about
-        .as_deref()
-        .map(|t| {
-            crate::parse_point(t).map_err(|e| anyhow::anyhow!("--about {e}; expected X,Y,Z in m"))
-        })
-        .transpose()?;
-    for out in [&a.json, &a.vtu].into_iter().flatten() {
-        check_parent(out)?;
-    }
-    if let Some(dir) = &a.export_matrices {
-        check_output_dir(dir)?;
-    }
+    let opts = Options::check(&a)?;
+    let model = read_model(&a, &opts)?;
+    let matrices = assemble(&model, &opts.material)?;
+    let solved = solve(&a, &opts, &matrices)?;
+    let effective = effective_masses(&model, &matrices, &solved, &opts)?;
+    print_report(&a, &opts, &solved, &effective)?;
+    write_outputs(&a, &opts, &model, &matrices, &solved, &effective)
+}
 
-    let progress = |msg: &str| eprintln!("{msg}");
+/// The options of a run, checked before any work (a typo costs no assembly).
+struct Options {
+    material: Material,
+    selection: ModeSelection,
+    /// `--about` (m), when given.
+    about: Option<[f64; 3]>,
+    eigen: EigenOptions,
+}
+
+impl Options {
+    /// Checks every option and that every output location is writable.
+    fn check(a: &ModesArgs) -> anyhow::Result<Self> {
+        let material = Material::new(a.youngs, a.poisson, a.density)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+            .context("invalid material (--youngs, --poisson, --density)")?;
+        let selection = match (a.max_freq, a.count) {
+            (_, Some(0)) => bail!("--count must be at least 1"),
+            (_, Some(n)) => ModeSelection::Lowest { count: n },
+            (Some(f), None) if !(f.is_finite() && f > 0.0) => {
+                bail!("--max-freq must be a positive number of Hz, got {f}")
+            }
+            (Some(f), None) if !eigen::hz_to_lambda(f).is_finite() => {
+                bail!("--max-freq {f:e} Hz is too large: (2 pi f)^2 overflows to infinity")
+            }
+            (Some(f), None) => ModeSelection::BelowFrequency { max_hz: f },
+            (None, None) => ModeSelection::BelowFrequency { max_hz: 1500.0 },
+        };
+        if a.block_size == 0 {
+            bail!("--block-size must be at least 1");
+        }
+        if a.slice_modes < 2 {
+            bail!("--slice-modes must be at least 2");
+        }
+        let about = a
+            .about
+            .as_deref()
+            .map(|t| {
+                crate::parse_point(t)
+                    .map_err(|e| anyhow::anyhow!("--about {e}; expected X,Y,Z in m"))
+            })
+            .transpose()?;
+        for out in [&a.json, &a.vtu].into_iter().flatten() {
+            check_parent(out)?;
+        }
+        if let Some(dir) = &a.export_matrices {
+            check_output_dir(dir)?;
+        }
+        let eigen = EigenOptions {
+            block_size: a.block_size,
+            slice_modes: a.slice_modes,
+            tol: a.tol,
+            ordering: if a.ordering == "amd" {
+                FillOrdering::Amd
+            } else {
+                FillOrdering::NestedDissection
+            },
+            progress: Some(Arc::new(progress)),
+            ..Default::default()
+        };
+        Ok(Options {
+            material,
+            selection,
+            about,
+            eigen,
+        })
+    }
+}
+
+/// Progress and warnings go to stderr; the results to stdout.
+fn progress(msg: &str) {
+    eprintln!("{msg}");
+}
+
+/// The mesh, its free DOFs and its volume.
+struct Model {
+    mesh: TetMesh,
+    dofmap: DofMap,
+    /// m³.
+    volume: f64,
+    /// Time to read the mesh (s).
+    t_read: f64,
+}
+
+/// Reads the mesh and fixes the `--fix` sets; refuses a model with no free DOF or fewer free
+/// DOFs than `--count`.
+fn read_model(a: &ModesArgs, opts: &Options) -> anyhow::Result<Model> {
     let t0 = Instant::now();
     progress(&format!("reading {}", a.mesh.display()));
     let bytes =
@@ -141,7 +201,7 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
             a.mesh.display()
         );
     }
-    if let ModeSelection::Lowest { count } = selection
+    if let ModeSelection::Lowest { count } = opts.selection
         && count > dofmap.n_free()
     {
         bail!(
@@ -157,38 +217,57 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
         mesh.order(),
         dofmap.n_free(),
         volume,
-        volume * material.density
+        volume * opts.material.density
     ));
+    Ok(Model {
+        mesh,
+        dofmap,
+        volume,
+        t_read,
+    })
+}
 
+/// K (N/m) and M (kg) over the free DOFs.
+struct Matrices {
+    k: SparseColMat<usize, f64>,
+    m: SparseColMat<usize, f64>,
+    /// Time to plan and assemble (s).
+    t_assemble: f64,
+}
+
+fn assemble(model: &Model, material: &Material) -> anyhow::Result<Matrices> {
     let t1 = Instant::now();
-    let plan = AssemblyPlan::new(&mesh, &dofmap).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let plan = AssemblyPlan::new(&model.mesh, &model.dofmap).map_err(|e| anyhow::anyhow!("{e}"))?;
     let (k, m) = plan
-        .assemble(&material)
+        .assemble(material)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let t_assemble = t1.elapsed().as_secs_f64();
     progress(&format!(
         "assembled K and M: {} non-zeros each ({t_assemble:.2} s)",
         plan.nnz()
     ));
+    Ok(Matrices { k, m, t_assemble })
+}
 
-    let opts = EigenOptions {
-        block_size: a.block_size,
-        slice_modes: a.slice_modes,
-        tol: a.tol,
-        ordering: if a.ordering == "amd" {
-            FillOrdering::Amd
-        } else {
-            FillOrdering::NestedDissection
-        },
-        progress: Some(Arc::new(|msg: &str| eprintln!("{msg}"))),
-        ..Default::default()
-    };
+/// The modes and the time the solve took (s).
+struct Solved {
+    modes: Modes,
+    t_eigen: f64,
+}
+
+/// Solves the eigenproblem; warns of a cut cluster and prints the time split.
+fn solve(a: &ModesArgs, opts: &Options, mats: &Matrices) -> anyhow::Result<Solved> {
     let t2 = Instant::now();
-    let modes = eigen::solve(k.as_ref(), m.as_ref(), selection, &opts)
-        .with_context(|| format!("modal analysis of {}", a.mesh.display()))?;
+    let modes = eigen::solve(
+        mats.k.as_ref(),
+        mats.m.as_ref(),
+        opts.selection,
+        &opts.eigen,
+    )
+    .with_context(|| format!("modal analysis of {}", a.mesh.display()))?;
     let t_eigen = t2.elapsed().as_secs_f64();
     if let (ModeSelection::Lowest { count }, c @ 1..) =
-        (selection, modes.stats.cluster_beyond_count)
+        (opts.selection, modes.stats.cluster_beyond_count)
     {
         progress(&format!(
             "warning: --count {count} cuts a cluster of equal frequencies: {c} more mode(s) at {:.6} Hz belong to it (which member is kept is arbitrary); use --count {} to keep the whole cluster",
@@ -207,30 +286,64 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
         tm.refine_s,
         tm.total_s
     ));
-    let freqs = modes.frequencies_hz();
-    // Effective masses and inertias for rigid base motions: how much of what moves with the
-    // clamped sets these modes carry (the measure of what the truncation keeps).
-    let about = about.unwrap_or_else(|| mean_position(&mesh, &dofmap));
-    let influence = dofmap
-        .rigid_influence(mesh.nodes(), about)
+    Ok(Solved { modes, t_eigen })
+}
+
+/// Effective masses and inertias for rigid base motions about `about` (default: the mean
+/// of the fixed nodes): how much of what moves with the clamped sets these modes carry (the
+/// measure of what the truncation keeps).
+struct Effective {
+    part: Participation,
+    /// Point the rotations turn about (m).
+    about: [f64; 3],
+    /// Effective mass/inertia the modes carry, per base motion.
+    captured: Vec<f64>,
+}
+
+fn effective_masses(
+    model: &Model,
+    mats: &Matrices,
+    solved: &Solved,
+    opts: &Options,
+) -> anyhow::Result<Effective> {
+    let about = opts
+        .about
+        .unwrap_or_else(|| mean_position(&model.mesh, &model.dofmap));
+    let influence = model
+        .dofmap
+        .rigid_influence(model.mesh.nodes(), about)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let part = participation(
-        m.as_ref(),
-        modes.shapes.as_ref(),
+        mats.m.as_ref(),
+        solved.modes.shapes.as_ref(),
         influence.as_ref(),
-        opts.par,
+        opts.eigen.par,
     )?;
     let captured = part.captured_mass();
+    Ok(Effective {
+        part,
+        about,
+        captured,
+    })
+}
 
-    // Report.
+/// The table of modes (unless `--quiet`), the summary line, and the effective masses and
+/// inertias, on stdout.
+fn print_report(
+    a: &ModesArgs,
+    opts: &Options,
+    solved: &Solved,
+    eff: &Effective,
+) -> anyhow::Result<()> {
+    let (modes, t_eigen) = (&solved.modes, solved.t_eigen);
     let mut out = std::io::stdout().lock();
     if !a.quiet {
         writeln!(out, "{:>6}  {:>14}", "mode", "frequency_hz")?;
-        for (i, f) in freqs.iter().enumerate() {
+        for (i, f) in modes.frequencies_hz().iter().enumerate() {
             writeln!(out, "{:>6}  {:>14.6}", i + 1, f)?;
         }
     }
-    match (selection, modes.sturm_count) {
+    match (opts.selection, modes.sturm_count) {
         (ModeSelection::BelowFrequency { max_hz }, Some(nu)) => writeln!(
             out,
             "found {} of {nu} modes below {max_hz} Hz (inertia count); eigen {t_eigen:.2} s, {} shifts, {} factorisations, max relative residual {:.1e} (backward error {:.1e})",
@@ -249,6 +362,7 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
             modes.stats.max_backward_error
         )?,
     }
+    let (part, captured, about) = (&eff.part, &eff.captured, eff.about);
     let share = |c: usize| 100.0 * captured[c] / part.moving_mass[c].max(f64::MIN_POSITIVE);
     let base = if a.fix.is_empty() {
         "a rigid motion (free body: the rigid modes carry it all)"
@@ -276,61 +390,91 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
         part.moving_mass[4],
         part.moving_mass[5],
     )?;
-    drop(out);
+    Ok(())
+}
 
-    // Outputs (each atomic).
+/// Writes what was asked (`--export-matrices`, `--vtu`, `--json`), each file atomically.
+fn write_outputs(
+    a: &ModesArgs,
+    opts: &Options,
+    model: &Model,
+    mats: &Matrices,
+    solved: &Solved,
+    eff: &Effective,
+) -> anyhow::Result<()> {
     if let Some(dir) = &a.export_matrices {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("cannot create directory {}", dir.display()))?;
-        write_matrix_market(k.as_ref(), &dir.join("K.mtx")).map_err(|e| anyhow::anyhow!("{e}"))?;
-        write_matrix_market(m.as_ref(), &dir.join("M.mtx")).map_err(|e| anyhow::anyhow!("{e}"))?;
-        dofmap
-            .write_csv(&dir.join("dofs.csv"))
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        eprintln!("wrote {}/K.mtx, M.mtx, dofs.csv", dir.display());
+        write_matrices(dir, model, mats)?;
     }
     if let Some(path) = &a.vtu {
-        write_mode_shapes(&mesh, &dofmap, &modes, a.vtu_modes, path)?;
+        write_mode_shapes(&model.mesh, &model.dofmap, &solved.modes, a.vtu_modes, path)?;
         eprintln!("wrote {}", path.display());
     }
     if let Some(path) = &a.json {
-        let doc = json!({
-            "mesh": a.mesh.display().to_string(),
-            "element_order": match mesh.order() { modalflex::mesh::ElementOrder::Tet4 => 1, modalflex::mesh::ElementOrder::Tet10 => 2 },
-            "nodes": mesh.n_nodes(),
-            "elements": mesh.n_elements(),
-            "dofs": dofmap.n_free(),
-            "fixed_sets": a.fix,
-            "material": {
-                "youngs_modulus_pa": material.youngs_modulus,
-                "poisson_ratio": material.poisson_ratio,
-                "density_kg_m3": material.density,
-            },
-            "volume_m3": volume,
-            "mass_kg": volume * material.density,
-            "max_freq_hz": match selection { ModeSelection::BelowFrequency { max_hz } => Some(max_hz), _ => None },
-            "count": match selection { ModeSelection::Lowest { count } => Some(count), _ => None },
-            "frequencies_hz": freqs,
-            "sturm_count": modes.sturm_count,
-            "cluster_beyond_count": modes.stats.cluster_beyond_count,
-            "verified_below_hz": modes.verified_below_hz,
-            "timing_s": { "read": t_read, "assemble": t_assemble, "eigen": t_eigen },
-            "eigen": modes.stats,
-            "participation_factors": per_direction(&part.factors, 0),
-            "effective_mass_kg": per_direction(&part.effective_mass, 0),
-            "effective_mass_captured_kg": xyz(&captured[..3]),
-            "moving_mass_kg": xyz(&part.moving_mass[..3]),
-            "rotation_point_m": about,
-            "rotation_participation_factors": per_direction(&part.factors, 3),
-            "effective_inertia_kg_m2": per_direction(&part.effective_mass, 3),
-            "effective_inertia_captured_kg_m2": xyz(&captured[3..]),
-            "moving_inertia_kg_m2": xyz(&part.moving_mass[3..]),
-        });
-        let text = serde_json::to_string_pretty(&doc)? + "\n";
+        let text =
+            serde_json::to_string_pretty(&json_summary(a, opts, model, mats, solved, eff))? + "\n";
         modalflex::io::write_string_atomic(path, &text).map_err(|e| anyhow::anyhow!("{e}"))?;
         eprintln!("wrote {}", path.display());
     }
     Ok(())
+}
+
+/// `--export-matrices DIR`: K.mtx, M.mtx (Matrix Market, free DOFs) and dofs.csv.
+fn write_matrices(dir: &Path, model: &Model, mats: &Matrices) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create directory {}", dir.display()))?;
+    write_matrix_market(mats.k.as_ref(), &dir.join("K.mtx")).map_err(|e| anyhow::anyhow!("{e}"))?;
+    write_matrix_market(mats.m.as_ref(), &dir.join("M.mtx")).map_err(|e| anyhow::anyhow!("{e}"))?;
+    model
+        .dofmap
+        .write_csv(&dir.join("dofs.csv"))
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    eprintln!("wrote {}/K.mtx, M.mtx, dofs.csv", dir.display());
+    Ok(())
+}
+
+/// The `--json` document (keys are a contract: see the issue that introduced each).
+fn json_summary(
+    a: &ModesArgs,
+    opts: &Options,
+    model: &Model,
+    mats: &Matrices,
+    solved: &Solved,
+    eff: &Effective,
+) -> serde_json::Value {
+    let (mesh, material, selection) = (&model.mesh, &opts.material, opts.selection);
+    let (modes, part, captured) = (&solved.modes, &eff.part, &eff.captured);
+    json!({
+        "mesh": a.mesh.display().to_string(),
+        "element_order": match mesh.order() { modalflex::mesh::ElementOrder::Tet4 => 1, modalflex::mesh::ElementOrder::Tet10 => 2 },
+        "nodes": mesh.n_nodes(),
+        "elements": mesh.n_elements(),
+        "dofs": model.dofmap.n_free(),
+        "fixed_sets": a.fix,
+        "material": {
+            "youngs_modulus_pa": material.youngs_modulus,
+            "poisson_ratio": material.poisson_ratio,
+            "density_kg_m3": material.density,
+        },
+        "volume_m3": model.volume,
+        "mass_kg": model.volume * material.density,
+        "max_freq_hz": match selection { ModeSelection::BelowFrequency { max_hz } => Some(max_hz), _ => None },
+        "count": match selection { ModeSelection::Lowest { count } => Some(count), _ => None },
+        "frequencies_hz": modes.frequencies_hz(),
+        "sturm_count": modes.sturm_count,
+        "cluster_beyond_count": modes.stats.cluster_beyond_count,
+        "verified_below_hz": modes.verified_below_hz,
+        "timing_s": { "read": model.t_read, "assemble": mats.t_assemble, "eigen": solved.t_eigen },
+        "eigen": modes.stats,
+        "participation_factors": per_direction(&part.factors, 0),
+        "effective_mass_kg": per_direction(&part.effective_mass, 0),
+        "effective_mass_captured_kg": xyz(&captured[..3]),
+        "moving_mass_kg": xyz(&part.moving_mass[..3]),
+        "rotation_point_m": eff.about,
+        "rotation_participation_factors": per_direction(&part.factors, 3),
+        "effective_inertia_kg_m2": per_direction(&part.effective_mass, 3),
+        "effective_inertia_captured_kg_m2": xyz(&captured[3..]),
+        "moving_inertia_kg_m2": xyz(&part.moving_mass[3..]),
+    })
 }
 
 /// Columns first..first+3 of a modes × 6 matrix as a JSON object of per-mode arrays `x`, `y`,
