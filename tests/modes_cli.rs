@@ -348,7 +348,7 @@ fn an_overflowing_cutoff_is_refused_by_name() {
 
 /// Issue 10 item 3: `--count N` could keep one of two exactly paired modes (which one
 /// depended on the seed) without a word; the cut is now reported with the count that keeps
-/// the whole cluster, on stderr and in the JSON.
+/// the whole cluster, in the report on stdout and in the JSON.
 #[test]
 fn count_that_cuts_a_degenerate_pair_says_so() {
     let dir = tempfile::tempdir().unwrap();
@@ -366,8 +366,9 @@ fn count_that_cuts_a_degenerate_pair_says_so() {
             json.to_str().unwrap(),
             "--quiet",
         ]);
-        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        let err = String::from_utf8_lossy(&o.stderr);
         assert!(o.status.success(), "{err}");
+        let out = String::from_utf8_lossy(&o.stdout).into_owned();
         let doc: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
         let f = doc["frequencies_hz"]
@@ -376,22 +377,22 @@ fn count_that_cuts_a_degenerate_pair_says_so() {
             .iter()
             .map(|x| x.as_f64().unwrap())
             .collect();
-        (f, err, doc)
+        (f, out, doc)
     };
     let (f, _, _) = freqs(12);
     // The generated tube is exactly C_n-symmetric: its bending modes come in exact pairs.
     let i = (0..f.len() - 1)
         .find(|&i| (f[i + 1] - f[i]).abs() < 1e-7 * f[i])
         .expect("an exact pair among the lowest modes");
-    let (g, err, doc) = freqs(i + 1);
+    let (g, out, doc) = freqs(i + 1);
     assert_eq!(g.len(), i + 1, "{g:?}");
     assert!(
-        err.contains("cuts a cluster") && err.contains(&format!("--count {}", i + 2)),
-        "{err}"
+        out.contains("cuts a cluster") && out.contains(&format!("--count {}", i + 2)),
+        "{out}"
     );
     assert_eq!(doc["cluster_beyond_count"], 1);
-    let (g, err, doc) = freqs(i + 2);
-    assert!(!err.contains("cuts a cluster"), "{err}");
+    let (g, out, doc) = freqs(i + 2);
+    assert!(!out.contains("cuts a cluster"), "{out}");
     assert_eq!(doc["cluster_beyond_count"], 0);
     assert!((g[i + 1] - g[i]).abs() < 1e-7 * g[i]);
 }

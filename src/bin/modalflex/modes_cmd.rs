@@ -40,8 +40,8 @@ pub struct ModesArgs {
     #[arg(long, conflicts_with = "count", allow_negative_numbers = true)]
     pub max_freq: Option<f64>,
     /// The N lowest modes instead of a cutoff. A count that ends inside a cluster of equal
-    /// frequencies (the paired bending modes of a tube) is reported (stderr and the JSON key
-    /// `cluster_beyond_count`), with the count that keeps the whole cluster.
+    /// frequencies (the paired bending modes of a tube) is reported (a warning line on stdout
+    /// and the JSON key `cluster_beyond_count`), with the count that keeps the whole cluster.
     #[arg(long)]
     pub count: Option<usize>,
     /// Write a JSON summary (frequencies, inertia count, timings) to this file.
@@ -255,7 +255,7 @@ struct Solved {
     t_eigen: f64,
 }
 
-/// Solves the eigenproblem; warns of a cut cluster and prints the time split.
+/// Solves the eigenproblem; prints the time split.
 fn solve(a: &ModesArgs, opts: &Options, mats: &Matrices) -> anyhow::Result<Solved> {
     let t2 = Instant::now();
     let modes = eigen::solve(
@@ -266,15 +266,6 @@ fn solve(a: &ModesArgs, opts: &Options, mats: &Matrices) -> anyhow::Result<Solve
     )
     .with_context(|| format!("modal analysis of {}", a.mesh.display()))?;
     let t_eigen = t2.elapsed().as_secs_f64();
-    if let (ModeSelection::Lowest { count }, c @ 1..) =
-        (opts.selection, modes.stats.cluster_beyond_count)
-    {
-        progress(&format!(
-            "warning: --count {count} cuts a cluster of equal frequencies: {c} more mode(s) at {:.6} Hz belong to it (which member is kept is arbitrary); use --count {} to keep the whole cluster",
-            modes.frequencies_hz().last().copied().unwrap_or(0.0),
-            count + c
-        ));
-    }
     let tm = &modes.stats.time;
     progress(&format!(
         "eigen time split (s): analysis {:.3}, factorisations {:.3}, solves {:.3}, orthogonalisation {:.3}, Rayleigh-Ritz {:.3}, refinement and residuals {:.3}; total {:.3}",
@@ -327,8 +318,8 @@ fn effective_masses(
     })
 }
 
-/// The table of modes (unless `--quiet`), the summary line, and the effective masses and
-/// inertias, on stdout.
+/// The table of modes (unless `--quiet`), the summary line, a cut cluster, and the
+/// effective masses and inertias, on stdout.
 fn print_report(
     a: &ModesArgs,
     opts: &Options,
@@ -361,6 +352,16 @@ fn print_report(
             modes.stats.max_relative_residual,
             modes.stats.max_backward_error
         )?,
+    }
+    if let (ModeSelection::Lowest { count }, c @ 1..) =
+        (opts.selection, modes.stats.cluster_beyond_count)
+    {
+        writeln!(
+            out,
+            "warning: --count {count} cuts a cluster of equal frequencies: {c} more mode(s) at {:.6} Hz belong to it (which member is kept is arbitrary); use --count {} to keep the whole cluster",
+            modes.frequencies_hz().last().copied().unwrap_or(0.0),
+            count + c
+        )?;
     }
     let (part, captured, about) = (&eff.part, &eff.captured, eff.about);
     let share = |c: usize| 100.0 * captured[c] / part.moving_mass[c].max(f64::MIN_POSITIVE);
