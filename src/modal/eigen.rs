@@ -22,12 +22,13 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use faer::sparse::SparseColMatRef;
-use faer::sparse::linalg::matmul::sparse_dense_matmul;
-use faer::{Accum, Mat, MatRef, Par};
+use faer::sparse::{SparseColMat, SparseColMatRef, SymbolicSparseColMat};
+use faer::{Mat, MatRef, Par};
 
-use super::lanczos::{self, Locked, LowerGoal, RitzPair, RunConfig, UpperGoal};
+use super::lanczos::{self, LowerGoal, RitzPair, RunConfig, UpperGoal};
+use super::ordering::FillOrdering;
 use super::shift::{ShiftAnalysis, ShiftedFactor};
+use super::spmm::sym_times;
 
 /// Errors of the eigen solution.
 #[derive(Debug, thiserror::Error)]
@@ -70,6 +71,22 @@ pub enum EigenError {
         /// The lowest of them (rad²/s²).
         lowest: f64,
     },
+    /// Consecutive Lanczos runs accepted no new mode while the inertia count still asks for
+    /// some: the walk makes no progress (e.g. eigenvalues closer together than the solver can
+    /// resolve, or a cutoff in rounding noise).
+    #[error(
+        "eigen solution stalled: {runs} Lanczos runs in a row found no new mode ({found} of {expected} found, lowest incomplete interval up to {below_hz:.6} Hz)"
+    )]
+    Stalled {
+        /// Runs without progress.
+        runs: usize,
+        /// Modes found so far.
+        found: usize,
+        /// Modes the inertia count asks for.
+        expected: usize,
+        /// Top of the lowest incomplete interval (Hz).
+        below_hz: f64,
+    },
     /// The inertia count disagrees with the modes found: some were missed.
     #[error(
         "completeness check failed: found {found} of {expected} modes below {below_hz:.6} Hz (inertia count); the Lanczos runs missed some"
@@ -83,6 +100,12 @@ pub enum EigenError {
         below_hz: f64,
     },
 }
+
+/// Eigenvalues closer than this (relative) form a cluster that `Lowest` never cuts.
+const CLUSTER_RTOL: f64 = 1e-6;
+
+/// Consecutive Lanczos runs that accept no mode before the walk gives up ([`EigenError::Stalled`]).
+const MAX_IDLE_RUNS: usize = 4;
 
 /// Which modes to compute.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -113,14 +136,33 @@ pub struct EigenOptions {
     /// Target number of new eigenvalues per Lanczos run when slicing (default 150); the
     /// Lanczos basis is sized from it (about 3 vectors per wanted mode).
     pub slice_modes: usize,
-    /// Convergence tolerance on the relative Ritz residual of θ = 1/(λ − σ) (default 1e-10).
+    /// Lanczos convergence tolerance: a Ritz pair (θ, s) of the shift-invert operator counts as
+    /// converged when its residual bound ‖B_j s_last‖ is below `tol`·|θ|, θ = 1/(λ − σ)
+    /// (default 1e-10). It is a bound on the operator's residual, not on ‖Kφ − λMφ‖: that is
+    /// checked afterwards against `residual_tol`.
     pub tol: f64,
     /// Parallelism for the factorisations and dense kernels.
     pub par: Par,
     /// Seed of the random start blocks (results are reproducible for a given seed).
     pub seed: u64,
-    /// Optional progress reporting.
+    /// Optional progress reporting: one line per factorisation and per Lanczos run.
     pub progress: Option<Progress>,
+    /// Acceptance threshold on the true relative residual ‖Kφ − λMφ‖ / (‖Kφ‖ + |λ|‖Mφ‖) of
+    /// each converged pair (default 10⁻⁶; rigid-body modes: on the normwise backward error).
+    /// A pair above it is refused and found again by a later Lanczos run at another shift (the
+    /// inertia count asks for it); if that copy is no better it is accepted and counted in
+    /// [`EigenStats::accepted_above_residual_tol`].
+    pub residual_tol: f64,
+    /// For [`ModeSelection::Lowest`]: when the count ends inside a cluster of equal
+    /// eigenvalues, return the whole cluster (default false: exactly `count` modes, the cut
+    /// reported in [`EigenStats::cluster_beyond_count`]).
+    pub extend_clusters: bool,
+    /// Fill-reducing ordering of the shifted factorisations (default: nested dissection of
+    /// the node graph).
+    pub ordering: FillOrdering,
+    /// Also send per-step Lanczos diagnostics (Ritz values, residuals, convergence counts)
+    /// to `progress` (default off; replaces the former `MODALFLEX_DEBUG_STEPS` variable).
+    pub trace_steps: bool,
 }
 
 impl Default for EigenOptions {
@@ -132,6 +174,10 @@ impl Default for EigenOptions {
             par: Par::rayon(0),
             seed: 0x6d6f_6461_6c66_6c78,
             progress: None,
+            residual_tol: 1e-6,
+            extend_clusters: false,
+            ordering: FillOrdering::default(),
+            trace_steps: false,
         }
     }
 }
@@ -155,6 +201,66 @@ pub struct EigenStats {
     pub max_backward_error: f64,
     /// Stored values of one LDLᵀ factor (memory: 8 bytes each).
     pub factor_values: usize,
+    /// Converged Ritz pairs refused because their true residual exceeded
+    /// [`EigenOptions::residual_tol`] (found again by later runs).
+    pub rejected_pairs: usize,
+    /// Pairs accepted although above [`EigenOptions::residual_tol`]: refused once, then found
+    /// again no better by a run at another shift (the pencil's conditioning limits them; the
+    /// largest residual is in `max_relative_residual`).
+    pub accepted_above_residual_tol: usize,
+    /// For [`ModeSelection::Lowest`]: how many members of a cluster of equal eigenvalues
+    /// (relative gap below 10⁻⁶) lie beyond the requested count — the count cut the cluster.
+    /// They are returned as well when [`EigenOptions::extend_clusters`] is set.
+    pub cluster_beyond_count: usize,
+    /// Where the wall time went, summed over the whole solution (s).
+    pub time: EigenTimes,
+    /// One record per Lanczos run, in the order they were made.
+    pub runs: Vec<RunStats>,
+}
+
+/// Wall time (s) of the stages of the eigen solution. Under load or with several threads the
+/// stages are wall-clock intervals of one thread, so they add up to about the total.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct EigenTimes {
+    /// Symbolic analysis (ordering and elimination tree) of the shared pattern, once.
+    pub analysis_s: f64,
+    /// Numeric LDLᵀ factorisations of K − σM (all shifts, inertia checkpoints included).
+    pub factorize_s: f64,
+    /// Triangular solves with the factors (the shift-invert operator).
+    pub solve_s: f64,
+    /// M·X products and Gram–Schmidt against the basis and the locked modes.
+    pub orthogonalize_s: f64,
+    /// Dense eigen solves of the projected matrix and the convergence tests.
+    pub rayleigh_ritz_s: f64,
+    /// Ritz vectors, Rayleigh-quotient refinement and the final residuals.
+    pub refine_s: f64,
+    /// The whole solution.
+    pub total_s: f64,
+}
+
+/// What one Lanczos run (one shift) did.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct RunStats {
+    /// The shift as a frequency (Hz; negative shifts as −√|σ|/2π).
+    pub shift_hz: f64,
+    /// Block steps.
+    pub steps: usize,
+    /// Final basis size (columns).
+    pub basis: usize,
+    /// Accepted modes the run was M-orthogonalised against.
+    pub locked: usize,
+    /// Modes this run added.
+    pub new_modes: usize,
+    /// Dense Rayleigh–Ritz solves (convergence tests) made.
+    pub ritz_solves: usize,
+    /// Second Gram–Schmidt passes made (the DGKS test asked for them).
+    pub second_passes: usize,
+    /// Triangular solves (s).
+    pub solve_s: f64,
+    /// Orthogonalisation (s).
+    pub orthogonalize_s: f64,
+    /// Rayleigh–Ritz (s).
+    pub rayleigh_ritz_s: f64,
 }
 
 /// The result: eigenvalues λ = ω² (rad²/s²), M-orthonormal mode shapes, completeness proof.
@@ -226,6 +332,12 @@ pub fn solve(
             reason: "must be at least 2".into(),
         });
     }
+    if !(opts.residual_tol > 0.0 && opts.residual_tol < 1.0) {
+        return Err(EigenError::InvalidOption {
+            name: "residual_tol",
+            reason: format!("must be in (0, 1), got {}", opts.residual_tol),
+        });
+    }
     if !(opts.tol > 0.0 && opts.tol < 1e-2) {
         return Err(EigenError::InvalidOption {
             name: "tol",
@@ -239,6 +351,14 @@ pub fn solve(
                 reason: format!("cutoff frequency must be positive and finite, got {max_hz}"),
             });
         }
+        ModeSelection::BelowFrequency { max_hz } if !hz_to_lambda(max_hz).is_finite() => {
+            return Err(EigenError::InvalidOption {
+                name: "max_hz",
+                reason: format!(
+                    "cutoff frequency {max_hz:e} Hz is too large: (2 pi f)^2 overflows to infinity"
+                ),
+            });
+        }
         ModeSelection::Lowest { count } if count > k.nrows() => {
             return Err(EigenError::InvalidOption {
                 name: "count",
@@ -250,21 +370,46 @@ pub fn solve(
         }
         _ => {}
     }
-    let analysis = ShiftAnalysis::new(k, m)?;
+    if k.nrows() != k.ncols() || m.nrows() != k.nrows() || m.ncols() != k.nrows() {
+        return Err(EigenError::Shape(format!(
+            "K is {}x{} and M is {}x{}; both must be square and of the same size",
+            k.nrows(),
+            k.ncols(),
+            m.nrows(),
+            m.ncols()
+        )));
+    }
+    check_symmetric(k, "K")?;
+    check_symmetric(m, "M")?;
+    let t_start = Instant::now();
+    let analysis = ShiftAnalysis::with_ordering(k, m, opts.ordering)?;
+    // M is applied on its own pattern: the consistent mass of a vector field is a scalar node
+    // matrix ⊗ I₃, so two thirds of the entries it has on K's pattern are exact zeros.
+    let m_own = drop_exact_zeros(m)?;
+    let analysis_s = t_start.elapsed().as_secs_f64();
     let n = k.nrows();
     let mut slicer = Slicer {
         analysis: &analysis,
         k,
-        m,
+        m: m_own.as_ref(),
         opts,
         found: Vec::new(),
         checkpoints: Vec::new(),
-        below_zero: None,
         stats: EigenStats {
             factor_values: analysis.factor_len(),
+            time: EigenTimes {
+                analysis_s,
+                ..Default::default()
+            },
             ..Default::default()
         },
         run_index: 0,
+        t_start,
+        noise: rigid_noise(k, m),
+        refused: Vec::new(),
+        norm_k: one_norm(k),
+        norm_m: one_norm(m),
+        rigid: 1e-10 * one_norm(k) / one_norm(m).max(f64::MIN_POSITIVE),
     };
     if n == 0 {
         return Ok(slicer.finish(None, 0.0, usize::MAX));
@@ -272,6 +417,16 @@ pub fn solve(
     match selection {
         ModeSelection::BelowFrequency { max_hz } => {
             let lambda_c = hz_to_lambda(max_hz);
+            if lambda_c <= slicer.noise {
+                return Err(EigenError::InvalidOption {
+                    name: "max_hz",
+                    reason: format!(
+                        "cutoff {max_hz:e} Hz lies inside the rounding-noise band of the rigid-body modes (|lambda| < {:.3e} rad^2/s^2, i.e. below {:.3e} Hz): modes there cannot be told apart from zero; use a higher cutoff",
+                        slicer.noise,
+                        lambda_to_hz(slicer.noise)
+                    ),
+                });
+            }
             // No factorisation below zero: the first interval is (−∞, σ₁], whose count
             // ν(σ₁) includes any negative eigenvalue, so the walk finds those too and the
             // check after it refuses a stiffness that is not positive semi-definite.
@@ -286,19 +441,39 @@ pub fn solve(
             ));
             slicer.walk(Goal::Below { lambda_c })?;
             slicer.check_count(lambda_c, nu_c)?;
-            slicer.check_semi_definite(1e-8 * lambda_c)?;
+            slicer.check_semi_definite(lambda_c)?;
             Ok(slicer.finish(Some(nu_c), lambda_to_hz(lambda_c), usize::MAX))
         }
         ModeSelection::Lowest { count } => {
             if count == 0 {
                 return Ok(slicer.finish(None, 0.0, 0));
             }
-            let lambda_ref = 1e-3 * diag_ratio(k, m);
-            slicer.checkpoint_below_zero(-lambda_ref)?;
-            let top = slicer.walk(Goal::Lowest { count })?;
+            slicer.checkpoints.push(Checkpoint {
+                sigma: f64::NEG_INFINITY,
+                nu: 0,
+                used: true,
+            });
+            let top = slicer.bracket_lowest(count, weyl_estimate(k, m, count))?;
+            slicer.walk(Goal::Below { lambda_c: top })?;
+            slicer.check_semi_definite(top.abs())?;
             Ok(slicer.finish(None, lambda_to_hz(top), count))
         }
     }
+}
+
+/// An estimate of the `count`-th eigenvalue (rad²/s²) from Weyl's law for 3D solids,
+/// N(λ) ∝ λ^{3/2}, scaled to the discrete spectrum: λ_N ≈ c · (ΣK_ii/ΣM_ii) · (N/n)^{2/3}.
+/// c = 0.24 was read off the clamped Gmsh Tet10 tubes (N = 10 and 45 both gave 0.24 at 15k
+/// DOFs); the estimate only places the first inertia checkpoint, which
+/// [`Slicer::bracket_lowest`] then corrects from the counts.
+fn weyl_estimate(
+    k: SparseColMatRef<'_, usize, f64>,
+    m: SparseColMatRef<'_, usize, f64>,
+    count: usize,
+) -> f64 {
+    let n = k.nrows().max(1) as f64;
+    let aim = (count as f64 * 1.1 + 2.0).min(n);
+    0.24 * diag_ratio(k, m) * (aim / n).powf(2.0 / 3.0)
 }
 
 /// Σ diag K / Σ diag M: a scale of the upper part of the spectrum (rad²/s²).
@@ -323,8 +498,6 @@ fn diag_ratio(k: SparseColMatRef<'_, usize, f64>, m: SparseColMatRef<'_, usize, 
 enum Goal {
     /// Every eigenvalue below λ_c (a checkpoint made before the walk).
     Below { lambda_c: f64 },
-    /// The `count` lowest eigenvalues, below some checkpoint.
-    Lowest { count: usize },
 }
 
 /// A shift at which the inertia is known: ν(σ) eigenvalues lie below σ.
@@ -351,18 +524,25 @@ struct Slicer<'a> {
     opts: &'a EigenOptions,
     found: Vec<RitzPair>,
     checkpoints: Vec<Checkpoint>,
-    /// The factor below zero, kept for the first run of a lowest-count walk.
-    below_zero: Option<ShiftedFactor<'a>>,
+
     stats: EigenStats,
     run_index: u64,
+    /// When the solution started (for `EigenTimes::total_s`).
+    t_start: Instant,
+    /// Rounding-noise level of eigenvalues around zero (rad²/s², [`rigid_noise`]).
+    noise: f64,
+    /// Eigenvalues of pairs refused once for their residual.
+    refused: Vec<f64>,
+    /// ‖K‖₁, ‖M‖₁ and the rigid-mode threshold of [`residuals`].
+    norm_k: f64,
+    norm_m: f64,
+    rigid: f64,
 }
 
 impl<'a> Slicer<'a> {
     fn say(&self, msg: String) {
         if let Some(p) = &self.opts.progress {
             p(&msg);
-        } else if std::env::var_os("MODALFLEX_DEBUG").is_some() {
-            eprintln!("{msg}");
         }
     }
 
@@ -370,6 +550,7 @@ impl<'a> Slicer<'a> {
         let t0 = Instant::now();
         let f = self.analysis.factor(sigma, self.opts.par)?;
         self.stats.factorizations += 1;
+        self.stats.time.factorize_s += t0.elapsed().as_secs_f64();
         self.say(format!(
             "  LDLT at {:.3} Hz: {} eigenvalues below ({:.2} s)",
             shift_hz(f.sigma),
@@ -401,21 +582,12 @@ impl<'a> Slicer<'a> {
         Ok((cp.nu, f))
     }
 
-    fn checkpoint_below_zero(&mut self, sigma: f64) -> Result<(), EigenError> {
-        let (nu, f) = self.checkpoint(sigma)?;
-        if nu != 0 {
-            return Err(EigenError::Indefinite {
-                sigma: f.sigma,
-                negative: nu,
-            });
-        }
-        self.below_zero = Some(f);
-        Ok(())
-    }
-
-    /// Refuses accepted eigenvalues below −`tol` (rad²/s²): K is then not positive
-    /// semi-definite (rigid modes sit at rounding level around zero, far inside `tol`).
-    fn check_semi_definite(&self, tol: f64) -> Result<(), EigenError> {
+    /// Refuses accepted eigenvalues below −max(10⁻⁸ `scale`, noise) (rad²/s²): K is then not
+    /// positive semi-definite. Rigid modes sit at rounding level around zero, of order
+    /// ε‖K‖/‖M‖ whatever the cutoff ([`rigid_noise`]), so the tolerance must not shrink
+    /// with the cutoff (a free-free steel tube at 30 Hz was refused with λ = −6.2e-3).
+    fn check_semi_definite(&self, scale: f64) -> Result<(), EigenError> {
+        let tol = (1e-8 * scale).max(self.noise);
         let negative: Vec<f64> = self
             .found
             .iter()
@@ -460,40 +632,69 @@ impl<'a> Slicer<'a> {
         RunConfig {
             block: b,
             max_basis: (3 * wanted + 8 * b).max(16 * b),
+            wanted,
             tol: self.opts.tol,
             par: self.opts.par,
             seed: self
                 .opts
                 .seed
                 .wrapping_add(self.run_index.wrapping_mul(0x9e37_79b9_7f4a_7c15)),
+            solve_flops: 4.0 * self.analysis.factor_len() as f64,
+            trace: if self.opts.trace_steps {
+                self.opts.progress.clone()
+            } else {
+                None
+            },
         }
+    }
+
+    /// Finds a checkpoint σ with count ≤ ν(σ) ≤ 2·count + 12, starting from the estimate
+    /// `sigma` and correcting by Weyl's law from each count; returns it (the top checkpoint).
+    fn bracket_lowest(&mut self, count: usize, mut sigma: f64) -> Result<f64, EigenError> {
+        let n = self.k.nrows();
+        let aim = (count as f64 * 1.1 + 2.0).min(n as f64);
+        for _ in 0..60 {
+            let (nu, fac) = self.checkpoint(sigma)?;
+            let used_sigma = fac.sigma;
+            drop(fac);
+            if nu >= count && (nu <= 2 * count + 12 || nu == n) {
+                return Ok(used_sigma);
+            }
+            if nu > count {
+                // Too far up: drop this checkpoint (the walk completes every interval up to
+                // the top one) and come down.
+                self.checkpoints.retain(|c| c.sigma != used_sigma);
+            }
+            let ratio = (aim / (nu.max(1) as f64)).powf(2.0 / 3.0).clamp(0.25, 4.0);
+            sigma = if sigma > 0.0 {
+                sigma * ratio
+            } else {
+                sigma.abs().max(f64::MIN_POSITIVE) * 4.0
+            };
+        }
+        Err(EigenError::Incomplete {
+            found: 0,
+            expected: count,
+            below_hz: lambda_to_hz(sigma),
+        })
     }
 
     /// Walks up the spectrum until the goal is established; returns the highest shift
     /// below which every eigenvalue is known.
     fn walk(&mut self, goal: Goal) -> Result<f64, EigenError> {
         let s = self.opts.slice_modes;
-        let limit = match goal {
-            Goal::Below { lambda_c } => lambda_c,
-            Goal::Lowest { .. } => f64::INFINITY,
-        };
+        let Goal::Below { lambda_c: limit } = goal;
+        let mut idle_runs = 0usize;
         for _ in 0..10_000 {
             let Some(i) = self.first_incomplete()? else {
                 let top = *self
                     .checkpoints
                     .last()
                     .expect("the walk starts from a checkpoint at or below zero");
-                match goal {
-                    Goal::Below { .. } => return Ok(top.sigma),
-                    Goal::Lowest { count } if top.nu >= count => return Ok(top.sigma),
-                    Goal::Lowest { count } => {
-                        self.extend(top, count)?;
-                        continue;
-                    }
-                }
+                return Ok(top.sigma);
             };
             let (lo, hi) = (self.checkpoints[i - 1], self.checkpoints[i]);
-            let missing = hi.nu - self.found_below(hi.sigma);
+            let missing = missing_count(hi.nu, self.found_below(hi.sigma), hi.sigma)?;
             // Anchor the interpolation at the top of what is known inside the interval,
             // unless a run at the interval's top already fell short (then bisect by count).
             let (a, n_a) = if hi.used {
@@ -515,20 +716,31 @@ impl<'a> Slicer<'a> {
             };
             let sigma = interpolate(a, n_a, hi.sigma, hi.nu, target, lo.sigma);
             let (nu, fac) = self.checkpoint(sigma)?;
-            let lower_missing = nu - self.found_below(fac.sigma);
-            if lower_missing > 2 * s {
+            let lower_missing = missing_count(nu, self.found_below(fac.sigma), fac.sigma)?;
+            if 2 * lower_missing > 3 * s {
                 continue; // too many below the new shift: split again first
             }
             let (upper_missing, upper_limit) = {
                 let j = self.checkpoints.partition_point(|c| c.sigma <= fac.sigma);
                 let next = self.checkpoints[j];
-                (next.nu - self.found_below(next.sigma), next.sigma)
+                (
+                    missing_count(next.nu, self.found_below(next.sigma), next.sigma)?,
+                    next.sigma,
+                )
             };
             let want_above = (s / 2).max(1);
-            let upper = if upper_missing - lower_missing <= want_above {
+            let between = upper_missing.checked_sub(lower_missing).ok_or_else(|| {
+                on_shift_error(
+                    fac.sigma,
+                    lower_missing,
+                    upper_missing,
+                    "more modes missing below the shift than up to the next checkpoint",
+                )
+            })?;
+            let upper = if between <= want_above {
                 UpperGoal::Exactly {
                     limit: upper_limit,
-                    count: upper_missing - lower_missing,
+                    count: between,
                 }
             } else {
                 UpperGoal::AtLeast(want_above)
@@ -542,7 +754,22 @@ impl<'a> Slicer<'a> {
                     UpperGoal::Exactly { count, .. } => count,
                     UpperGoal::AtLeast(k) => k,
                 };
+            let before = self.found.len();
             self.run_at(&fac, lower, upper, wanted, limit)?;
+            // Stall detection: runs that accept nothing make no progress towards the proof.
+            idle_runs = if self.found.len() == before {
+                idle_runs + 1
+            } else {
+                0
+            };
+            if idle_runs >= MAX_IDLE_RUNS {
+                return Err(EigenError::Stalled {
+                    runs: idle_runs,
+                    found: self.found.len(),
+                    expected: self.checkpoints.last().map_or(0, |c| c.nu),
+                    below_hz: lambda_to_hz(hi.sigma),
+                });
+            }
             let sig = fac.sigma;
             if let Some(c) = self.checkpoints.iter_mut().find(|c| c.sigma == sig) {
                 c.used = true;
@@ -553,53 +780,6 @@ impl<'a> Slicer<'a> {
             expected: self.checkpoints.last().map_or(0, |c| c.nu),
             below_hz: lambda_to_hz(self.checkpoints.last().map_or(0.0, |c| c.sigma)),
         })
-    }
-
-    /// Lowest-count mode with every interval complete but too few modes: run at the top
-    /// checkpoint if unused, otherwise add a checkpoint further up (Weyl's law N ∝ λ^{3/2}).
-    fn extend(&mut self, top: Checkpoint, count: usize) -> Result<(), EigenError> {
-        let s = self.opts.slice_modes;
-        if !top.used {
-            let fac = match self.below_zero.take() {
-                Some(f) if f.sigma == top.sigma => f,
-                _ => self.factor(top.sigma)?,
-            };
-            let want = (count - top.nu + 1).min(s).max(1);
-            self.run_at(
-                &fac,
-                LowerGoal {
-                    lower: top.sigma,
-                    count: 0,
-                },
-                UpperGoal::AtLeast(want),
-                want,
-                f64::INFINITY,
-            )?;
-            if let Some(c) = self.checkpoints.iter_mut().find(|c| c.sigma == top.sigma) {
-                c.used = true;
-            }
-            return Ok(());
-        }
-        let n_found = self.found.len();
-        let u = self
-            .found
-            .iter()
-            .map(|p| p.lambda)
-            .fold(top.sigma, f64::max);
-        let goal_n = (count + 2 + count / 20).min(n_found + s);
-        let sigma = if u > 0.0 && n_found > 0 {
-            u * ((goal_n as f64 + 0.5) / n_found as f64).powf(2.0 / 3.0)
-        } else {
-            2.0 * top.sigma.abs().max(f64::MIN_POSITIVE)
-        };
-        let sigma = sigma.max(u + 1e-6 * u.abs()).max(top.sigma.abs() * 1e-3);
-        let (nu, _) = self.checkpoint(sigma)?;
-        if nu == top.nu && nu == self.found_below(sigma) && nu < count {
-            // Nothing new in (top, σ]: the next checkpoint doubles the reach.
-            let sigma2 = 2.0 * sigma;
-            self.checkpoint(sigma2)?;
-        }
-        Ok(())
     }
 
     /// One Lanczos run at the factor's shift, locked against all accepted modes; accepts
@@ -615,31 +795,31 @@ impl<'a> Slicer<'a> {
         let cfg = self.config(wanted);
         let n = self.k.nrows();
         // Lock the accepted modes above the lower bound (so none is found twice) and those in a
-        // band below it as wide as (bound, σ]: they would otherwise converge again and waste
-        // basis. Modes further down have |θ| below half that of any wanted one; they are not
-        // locked (the deflation cost grows with the count) and any copy of them that converges
-        // falls below the bound, where nothing is accepted.
+        // band below it a quarter as wide as (bound, σ]: they would converge again first and
+        // waste basis. Modes further down have |θ| below 0.8 of any wanted one; they are not
+        // locked (the deflation is about half the orthogonalisation work per locked vector
+        // per step: a band as wide as (bound, σ] cost ~15 % more time on the 6k-DOF soft
+        // tube) and any copy of them that converges falls below the bound, where nothing is
+        // accepted.
         let sigma = fac.sigma;
-        let band = (sigma - lower.lower).max(0.25 * sigma.abs());
+        let band = 0.25 * (sigma - lower.lower).max(0.25 * sigma.abs());
         let lock: Vec<usize> = (0..self.found.len())
             .filter(|&j| self.found[j].lambda > lower.lower - band)
             .collect();
         let nl = lock.len();
         let x = Mat::<f64>::from_fn(n, nl, |i, j| self.found[lock[j]].vector[i]);
-        let mx = sparse_times(self.m, x.as_ref(), self.opts.par);
-        let locked = (nl > 0).then(|| Locked {
-            x: x.as_ref(),
-            mx: mx.as_ref(),
-        });
+        let locked = (nl > 0).then(|| x.as_ref());
         let t0 = Instant::now();
         let res = lanczos::run(fac, self.m, locked, lower, upper, cfg)?;
         let before = self.found.len();
+        let t_refine = Instant::now();
         let pairs: Vec<RitzPair> = res
             .pairs
             .into_iter()
             .filter(|p| p.lambda > lower.lower && p.lambda < limit)
             .collect();
         let (pairs, worst) = self.rayleigh_refine(pairs);
+        self.stats.time.refine_s += t_refine.elapsed().as_secs_f64();
         if worst > 0.0 {
             self.say(format!(
                 "  Rayleigh quotients moved the Ritz values by up to {worst:.1e} (relative)"
@@ -654,6 +834,21 @@ impl<'a> Slicer<'a> {
         self.stats.shifts_hz.push(shift_hz(fac.sigma));
         self.stats.lanczos_steps += res.steps;
         self.stats.max_basis = self.stats.max_basis.max(res.basis);
+        self.stats.time.solve_s += res.solve_s;
+        self.stats.time.orthogonalize_s += res.orthogonalize_s;
+        self.stats.time.rayleigh_ritz_s += res.rayleigh_ritz_s;
+        self.stats.runs.push(RunStats {
+            shift_hz: shift_hz(fac.sigma),
+            steps: res.steps,
+            basis: res.basis,
+            locked: nl,
+            new_modes: self.found.len() - before,
+            ritz_solves: res.ritz_solves,
+            second_passes: res.second_passes,
+            solve_s: res.solve_s,
+            orthogonalize_s: res.orthogonalize_s,
+            rayleigh_ritz_s: res.rayleigh_ritz_s,
+        });
         self.say(format!(
             "  Lanczos at {:.3} Hz: {} steps, basis {}, {nl} locked, {} new modes ({} in all){} ({:.2} s)",
             shift_hz(fac.sigma),
@@ -672,7 +867,7 @@ impl<'a> Slicer<'a> {
     /// The Ritz value σ + 1/θ carries the rounding of the shift-invert operator, which grows
     /// with the distance from σ (and for rigid modes with |σ|); the Rayleigh quotient is
     /// accurate to the square of the vector's error. Returns the largest relative change.
-    fn rayleigh_refine(&self, mut pairs: Vec<RitzPair>) -> (Vec<RitzPair>, f64) {
+    fn rayleigh_refine(&mut self, mut pairs: Vec<RitzPair>) -> (Vec<RitzPair>, f64) {
         let n = self.k.nrows();
         let kk = pairs.len();
         if kk == 0 {
@@ -682,6 +877,7 @@ impl<'a> Slicer<'a> {
         let kx = sparse_times(self.k, x.as_ref(), self.opts.par);
         let mx = sparse_times(self.m, x.as_ref(), self.opts.par);
         let mut worst = 0.0f64;
+        let mut keep = vec![true; kk];
         for (j, p) in pairs.iter_mut().enumerate() {
             let xkx: f64 = (0..n).map(|i| x[(i, j)] * kx[(i, j)]).sum();
             let xmx: f64 = (0..n).map(|i| x[(i, j)] * mx[(i, j)]).sum();
@@ -689,9 +885,45 @@ impl<'a> Slicer<'a> {
             let scale = p.lambda.abs().max(rq.abs()).max(f64::MIN_POSITIVE);
             worst = worst.max((rq - p.lambda).abs() / scale);
             p.lambda = rq;
+            // Acceptance on the true residual ‖Kx − λMx‖ / (‖Kx‖ + |λ|‖Mx‖) of the refined
+            // pair (rigid-body modes, whose relative residual is rounding over rounding, are
+            // judged by the normwise backward error instead, as in `residuals`).
+            let (mut r2, mut k2, mut m2, mut x2) = (0.0, 0.0, 0.0, 0.0);
+            for i in 0..n {
+                let (a, b) = (kx[(i, j)], mx[(i, j)]);
+                r2 += (a - rq * b).powi(2);
+                k2 += a * a;
+                m2 += b * b;
+                x2 += x[(i, j)].powi(2);
+            }
+            let r = r2.sqrt();
+            let rel = if rq.abs() > self.rigid {
+                r / (k2.sqrt() + rq.abs() * m2.sqrt()).max(f64::MIN_POSITIVE)
+            } else {
+                r / ((self.norm_k + rq.abs() * self.norm_m) * x2.sqrt()).max(f64::MIN_POSITIVE)
+            };
+            keep[j] = rel <= self.opts.residual_tol && rel.is_finite();
+            if !keep[j] && rel.is_finite() {
+                // Refused once already (a later run at another shift found it no better):
+                // the residual is at what this pencil allows; accept it and say so.
+                let seen = self
+                    .refused
+                    .iter()
+                    .any(|&l| (l - rq).abs() <= 1e-8 * l.abs().max(rq.abs()));
+                if seen {
+                    keep[j] = true;
+                    self.stats.accepted_above_residual_tol += 1;
+                } else {
+                    self.refused.push(rq);
+                }
+            }
             let inv = 1.0 / xmx.sqrt();
             p.vector.iter_mut().for_each(|v| *v *= inv);
         }
+        let before = pairs.len();
+        let mut it = keep.iter();
+        pairs.retain(|_| *it.next().expect("one flag per pair"));
+        self.stats.rejected_pairs += before - pairs.len();
         (pairs, worst)
     }
 
@@ -713,14 +945,37 @@ impl<'a> Slicer<'a> {
         if let Some(nu) = sturm {
             self.found.truncate(nu);
         }
+        // A count that ends inside a cluster (the exactly paired bending modes of a tube)
+        // keeps an arbitrary member of it: count the members beyond it, and keep them too when
+        // `extend_clusters` asks for it.
+        let mut beyond = 0;
+        while keep > 0 && keep + beyond < self.found.len() {
+            let (a, b) = (
+                self.found[keep + beyond - 1].lambda,
+                self.found[keep + beyond].lambda,
+            );
+            if (b - a).abs() > CLUSTER_RTOL * a.abs().max(b.abs()) {
+                break;
+            }
+            beyond += 1;
+        }
+        self.stats.cluster_beyond_count = beyond;
+        let keep = if self.opts.extend_clusters {
+            keep + beyond
+        } else {
+            keep
+        };
         self.found.truncate(keep);
         let n = self.k.nrows();
         let kk = self.found.len();
         let shapes = Mat::<f64>::from_fn(n, kk, |i, j| self.found[j].vector[i]);
         let eigenvalues: Vec<f64> = self.found.iter().map(|p| p.lambda).collect();
+        let t_res = Instant::now();
         let res = residuals(self.k, self.m, &shapes, &eigenvalues, self.opts.par);
         self.stats.max_relative_residual = res.relative;
         self.stats.max_backward_error = res.backward;
+        self.stats.time.refine_s += t_res.elapsed().as_secs_f64();
+        self.stats.time.total_s = self.t_start.elapsed().as_secs_f64();
         Modes {
             eigenvalues,
             shapes,
@@ -729,6 +984,21 @@ impl<'a> Slicer<'a> {
             stats: self.stats,
         }
     }
+}
+
+/// ν(σ) − (modes accepted below σ), refusing a negative difference (an accepted mode counted
+/// below σ that the inertia does not have: an eigenvalue sits on the shift) instead of
+/// wrapping around in unsigned arithmetic.
+fn missing_count(nu: usize, found: usize, sigma: f64) -> Result<usize, EigenError> {
+    nu.checked_sub(found)
+        .ok_or_else(|| on_shift_error(sigma, found, nu, "accepted modes exceed the inertia count"))
+}
+
+fn on_shift_error(sigma: f64, a: usize, b: usize, what: &str) -> EigenError {
+    EigenError::Factorization(format!(
+        "{what} at {:.6} Hz ({a} > {b}): an eigenvalue sits on the shift",
+        lambda_to_hz(sigma)
+    ))
 }
 
 /// The shift σ in (a, b) where a model N(λ) = N_a + (N_b − N_a)·(λ^{3/2} − a^{3/2}) /
@@ -747,12 +1017,79 @@ fn interpolate(a: f64, n_a: usize, b: f64, n_b: usize, target: usize, floor: f64
     sigma.clamp(lo + 0.02 * width, b - 0.02 * width)
 }
 
+/// Refuses a matrix that is not stored with both triangles of a symmetric matrix: every
+/// stored (i, j) needs a stored (j, i) equal to it up to rounding (the solver multiplies by
+/// both triangles; a lower-triangle-only M gave wrong modes).
+fn check_symmetric(a: SparseColMatRef<'_, usize, f64>, name: &str) -> Result<(), EigenError> {
+    use rayon::prelude::*;
+    let sym = a.symbolic();
+    let col = |j: usize| -> (&[usize], &[f64]) {
+        let start = sym.col_ptr()[j];
+        let len = sym
+            .col_nnz()
+            .map_or(sym.col_ptr()[j + 1] - start, |nz| nz[j]);
+        (
+            &sym.row_idx()[start..start + len],
+            &a.val()[start..start + len],
+        )
+    };
+    let sorted = (0..a.ncols()).into_par_iter().all(|j| col(j).0.is_sorted());
+    let scale = a.val().iter().fold(0.0f64, |acc, v| acc.max(v.abs()));
+    let lookup = |i: usize, j: usize| -> Option<f64> {
+        let (rows, vals) = col(j);
+        let pos = if sorted {
+            rows.binary_search(&i).ok()
+        } else {
+            rows.iter().position(|&r| r == i)
+        };
+        pos.map(|p| vals[p])
+    };
+    let bad = (0..a.ncols()).into_par_iter().find_map_first(|j| {
+        let (rows, vals) = col(j);
+        rows.iter().zip(vals).find_map(|(&i, &v)| {
+            if i == j {
+                return None;
+            }
+            let w = lookup(j, i).unwrap_or(0.0);
+            let ok = (v - w).abs() <= 1e-10 * (v.abs() + w.abs()) + 1e-14 * scale;
+            (!ok || !v.is_finite()).then_some((i, j, v, lookup(j, i)))
+        })
+    });
+    match bad {
+        None => Ok(()),
+        Some((i, j, v, w)) => Err(EigenError::Shape(format!(
+            "{name} must be symmetric with both triangles stored: entry ({i}, {j}) = {v:e} but ({j}, {i}) = {}",
+            w.map_or("not stored".to_string(), |w| format!("{w:e}"))
+        ))),
+    }
+}
+
+/// A copy of A without its stored exact zeros (same values, smaller pattern).
+fn drop_exact_zeros(
+    a: SparseColMatRef<'_, usize, f64>,
+) -> Result<SparseColMat<usize, f64>, EigenError> {
+    let mut col_ptr = Vec::with_capacity(a.ncols() + 1);
+    col_ptr.push(0usize);
+    let mut row_idx = Vec::new();
+    let mut val = Vec::new();
+    for j in 0..a.ncols() {
+        for (i, &v) in a.row_idx_of_col(j).zip(a.val_of_col(j)) {
+            if v != 0.0 {
+                row_idx.push(i);
+                val.push(v);
+            }
+        }
+        col_ptr.push(row_idx.len());
+    }
+    let sym =
+        SymbolicSparseColMat::new_unsorted_checked(a.nrows(), a.ncols(), col_ptr, None, row_idx);
+    Ok(SparseColMat::new(sym, val))
+}
+
 /// A·X for a sparse A and a dense block X (an empty X gives an empty product).
 fn sparse_times(a: SparseColMatRef<'_, usize, f64>, x: MatRef<'_, f64>, par: Par) -> Mat<f64> {
     let mut ax = Mat::<f64>::zeros(a.nrows(), x.ncols());
-    if x.ncols() > 0 {
-        sparse_dense_matmul(ax.as_mut(), Accum::Replace, a, x, 1.0, par);
-    }
+    sym_times(a, x, ax.as_mut(), par);
     ax
 }
 
@@ -827,9 +1164,36 @@ pub struct Residuals {
     pub backward: f64,
 }
 
+/// The rounding-noise level of eigenvalues near zero: 100 ε ‖K‖₁/‖M‖₁ (rad²/s²). A rigid-body
+/// mode's computed λ is the Rayleigh quotient of a vector carrying relative rounding ε, so
+/// |λ| ≲ ε‖K‖/‖M‖ up to a modest factor; nothing below this level is distinguishable from 0.
+fn rigid_noise(k: SparseColMatRef<'_, usize, f64>, m: SparseColMatRef<'_, usize, f64>) -> f64 {
+    let r = 100.0 * f64::EPSILON * one_norm(k) / one_norm(m).max(f64::MIN_POSITIVE);
+    if r.is_finite() { r } else { 0.0 }
+}
+
 /// ‖A‖₁: the largest absolute column sum.
 fn one_norm(a: SparseColMatRef<'_, usize, f64>) -> f64 {
     (0..a.ncols())
         .map(|j| a.val_of_col(j).iter().map(|v| v.abs()).sum::<f64>())
         .fold(0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn missing_counts_refuse_to_go_negative() {
+        // Issue 10 item 6: `nu - found` wrapped in release builds when a refined mode fell
+        // just below a checkpoint that did not count it.
+        assert_eq!(missing_count(5, 3, 1.0).unwrap(), 2);
+        let e = missing_count(2, 3, hz_to_lambda(100.0))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("sits on the shift") && e.contains("100.000000 Hz"),
+            "{e}"
+        );
+    }
 }
