@@ -10,6 +10,7 @@
 
 pub mod biodyn;
 pub mod fe;
+pub mod hand;
 pub mod io;
 pub mod mesh;
 pub mod modal;

@@ -1,0 +1,9 @@
+//! The hand model (DESIGN §11): anthropometric parameters, the 32-body hand and the
+//! middle-finger impedance rig, built as multibody models for the rigid and the flexible
+//! (Craig–Bampton) wobbling-mass variants.
+//!
+//! Arrows point down the pipeline: `hand` builds `mbs` models; `mbs` never imports `hand`.
+
+pub mod params;
+
+pub use params::{HandParams, ParamError, ParamSpec, schema};

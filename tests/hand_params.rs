@@ -1,0 +1,104 @@
+//! The hand parameter file: every key counted, every key with a unit, bad files named.
+
+use modalflex::hand::{HandParams, ParamError, schema};
+
+const DEFAULT: &str = include_str!("../models/hand/default.toml");
+
+/// Counts `key = value` lines by plain text scanning (independent of the TOML parser).
+fn count_assignments(text: &str) -> usize {
+    text.lines()
+        .map(|l| l.split('#').next().unwrap_or("").trim())
+        .filter(|l| !l.starts_with('[') && l.contains('='))
+        .count()
+}
+
+#[test]
+fn defaults_parse_and_the_count_is_the_number_of_keys_in_the_file() {
+    let p = HandParams::defaults();
+    assert_eq!(p.len(), count_assignments(DEFAULT));
+    assert_eq!(p.len(), schema().len());
+    let listing = p.listing();
+    assert!(listing.contains(&format!("{} parameters", p.len())), "{listing}");
+    // Every key appears in the listing with its unit.
+    for s in schema() {
+        let line = listing
+            .lines()
+            .find(|l| l.split_whitespace().next() == Some(s.key.as_str()))
+            .unwrap_or_else(|| panic!("{} not listed", s.key));
+        assert!(line.contains(s.unit), "{line}");
+    }
+}
+
+#[test]
+fn every_parameter_has_a_unit_and_a_description() {
+    for s in schema() {
+        assert!(!s.unit.is_empty(), "{} has no unit", s.key);
+        assert!(s.doc.len() > 5, "{} has no description", s.key);
+    }
+    // Spot checks of units that users rely on.
+    let unit = |k: &str| schema().into_iter().find(|s| s.key == k).unwrap().unit;
+    assert_eq!(unit("tissue.youngs_modulus"), "Pa");
+    assert_eq!(unit("middle.mcp.k_flexion"), "N*m/rad");
+    assert_eq!(unit("middle.proximal.bushing.c_radial"), "N*s/m");
+    assert_eq!(unit("middle.proximal.length"), "m");
+}
+
+#[test]
+fn a_missing_key_is_named() {
+    let text = DEFAULT.replace("youngs_modulus = 1.0e5", "");
+    let e = HandParams::from_toml_str(&text, "h.toml").unwrap_err();
+    assert!(matches!(e, ParamError::Missing { .. }), "{e}");
+    assert!(e.to_string().contains("tissue.youngs_modulus"), "{e}");
+}
+
+#[test]
+fn an_unknown_key_is_named_with_its_line() {
+    let text = DEFAULT.replace("[tissue]\n", "[tissue]\nyoungs_modulsu = 3.0\n");
+    let e = HandParams::from_toml_str(&text, "h.toml").unwrap_err();
+    let msg = e.to_string();
+    assert!(msg.contains("tissue.youngs_modulsu"), "{msg}");
+    let line = text
+        .lines()
+        .position(|l| l.starts_with("youngs_modulsu"))
+        .unwrap()
+        + 1;
+    assert!(msg.starts_with(&format!("h.toml:{line}:")), "{msg}");
+    assert!(msg.contains("did you mean `tissue.youngs_modulus`"), "{msg}");
+}
+
+#[test]
+fn impossible_geometry_is_refused() {
+    // Bore wider than the tube.
+    let p = HandParams::defaults();
+    let od = p.get("middle.proximal.outer_diameter").unwrap();
+    let mut q = p.clone();
+    let e = q.set("middle.proximal.bone_diameter", od * 1.1).unwrap_err();
+    assert!(e.to_string().contains("middle.proximal.bone_diameter"), "{e}");
+    // The failed set left the value unchanged.
+    assert_eq!(
+        q.get("middle.proximal.bone_diameter").unwrap(),
+        p.get("middle.proximal.bone_diameter").unwrap()
+    );
+    // Non-positive length in a file: named with its line and unit.
+    let text = DEFAULT.replacen("length = 0.04463", "length = -0.04463", 1);
+    let e = HandParams::from_toml_str(&text, "h.toml").unwrap_err();
+    let msg = e.to_string();
+    assert!(msg.contains("middle.proximal.length") && msg.contains("must be positive"), "{msg}");
+    // A string where a number belongs.
+    let text = DEFAULT.replace("poisson_ratio = 0.45", "poisson_ratio = \"0.45\"");
+    let e = HandParams::from_toml_str(&text, "h.toml").unwrap_err();
+    assert!(e.to_string().contains("tissue.poisson_ratio"), "{e}");
+    // Syntax errors carry a line.
+    let e = HandParams::from_toml_str("[tissue\n", "h.toml").unwrap_err();
+    assert!(e.to_string().starts_with("h.toml:1:"), "{e}");
+}
+
+#[test]
+fn unknown_names_in_set_and_get_are_errors() {
+    let mut p = HandParams::defaults();
+    assert!(p.get("tissue.youngs").is_err());
+    let e = p.set("middle.mcp.k_flex", 1.0).unwrap_err();
+    assert!(e.to_string().contains("did you mean `middle.mcp.k_flexion`"), "{e}");
+    p.set("tissue.youngs_modulus", 1e10).unwrap();
+    assert_eq!(p.get("tissue.youngs_modulus").unwrap(), 1e10);
+}
