@@ -18,7 +18,10 @@ fn defaults_parse_and_the_count_is_the_number_of_keys_in_the_file() {
     assert_eq!(p.len(), count_assignments(DEFAULT));
     assert_eq!(p.len(), schema().len());
     let listing = p.listing();
-    assert!(listing.contains(&format!("{} parameters", p.len())), "{listing}");
+    assert!(
+        listing.contains(&format!("{} parameters", p.len())),
+        "{listing}"
+    );
     // Every key appears in the listing with its unit.
     for s in schema() {
         let line = listing
@@ -63,7 +66,10 @@ fn an_unknown_key_is_named_with_its_line() {
         .unwrap()
         + 1;
     assert!(msg.starts_with(&format!("h.toml:{line}:")), "{msg}");
-    assert!(msg.contains("did you mean `tissue.youngs_modulus`"), "{msg}");
+    assert!(
+        msg.contains("did you mean `tissue.youngs_modulus`"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -72,8 +78,13 @@ fn impossible_geometry_is_refused() {
     let p = HandParams::defaults();
     let od = p.get("middle.proximal.outer_diameter").unwrap();
     let mut q = p.clone();
-    let e = q.set("middle.proximal.bone_diameter", od * 1.1).unwrap_err();
-    assert!(e.to_string().contains("middle.proximal.bone_diameter"), "{e}");
+    let e = q
+        .set("middle.proximal.bone_diameter", od * 1.1)
+        .unwrap_err();
+    assert!(
+        e.to_string().contains("middle.proximal.bone_diameter"),
+        "{e}"
+    );
     // The failed set left the value unchanged.
     assert_eq!(
         q.get("middle.proximal.bone_diameter").unwrap(),
@@ -83,7 +94,10 @@ fn impossible_geometry_is_refused() {
     let text = DEFAULT.replacen("length = 0.04463", "length = -0.04463", 1);
     let e = HandParams::from_toml_str(&text, "h.toml").unwrap_err();
     let msg = e.to_string();
-    assert!(msg.contains("middle.proximal.length") && msg.contains("must be positive"), "{msg}");
+    assert!(
+        msg.contains("middle.proximal.length") && msg.contains("must be positive"),
+        "{msg}"
+    );
     // A string where a number belongs.
     let text = DEFAULT.replace("poisson_ratio = 0.45", "poisson_ratio = \"0.45\"");
     let e = HandParams::from_toml_str(&text, "h.toml").unwrap_err();
@@ -98,7 +112,11 @@ fn unknown_names_in_set_and_get_are_errors() {
     let mut p = HandParams::defaults();
     assert!(p.get("tissue.youngs").is_err());
     let e = p.set("middle.mcp.k_flex", 1.0).unwrap_err();
-    assert!(e.to_string().contains("did you mean `middle.mcp.k_flexion`"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("did you mean `middle.mcp.k_flexion`"),
+        "{e}"
+    );
     p.set("tissue.youngs_modulus", 1e10).unwrap();
     assert_eq!(p.get("tissue.youngs_modulus").unwrap(), 1e10);
 }

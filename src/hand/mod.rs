@@ -4,6 +4,7 @@
 //!
 //! Arrows point down the pipeline: `hand` builds `mbs` models; `mbs` never imports `hand`.
 
+pub mod geometry;
 pub mod params;
 
 pub use params::{HandParams, ParamError, ParamSpec, schema};

@@ -189,23 +189,62 @@ pub fn schema() -> Vec<ParamSpec> {
     let mut s = Vec::new();
     let mut push = |k: &str, u, r, d: &str| s.push(spec(k.to_string(), u, r, d));
     push("bone.density", "kg/m^3", Positive, "density of the bones");
-    push("tissue.youngs_modulus", "Pa", Positive, "Young's modulus of the soft tissue (wobbling masses)");
-    push("tissue.poisson_ratio", "1", Open(-1.0, 0.5), "Poisson ratio of the soft tissue");
-    push("tissue.density", "kg/m^3", Positive, "density of the soft tissue (wobbling masses)");
+    push(
+        "tissue.youngs_modulus",
+        "Pa",
+        Positive,
+        "Young's modulus of the soft tissue (wobbling masses)",
+    );
+    push(
+        "tissue.poisson_ratio",
+        "1",
+        Open(-1.0, 0.5),
+        "Poisson ratio of the soft tissue",
+    );
+    push(
+        "tissue.density",
+        "kg/m^3",
+        Positive,
+        "density of the soft tissue (wobbling masses)",
+    );
     push(
         "tissue.damping_ratio",
         "1",
         ClosedOpen(0.0, 1.0),
         "modal damping ratio of the flexible wobbling masses (constant, every elastic mode)",
     );
-    push("mesh.element_size", "m", Positive, "target element size of the wobbling-mass meshes");
-    push("mesh.order", "1", OneOf(&[1, 2]), "element order: 1 = Tet4, 2 = Tet10");
-    push("reduction.cutoff", "Hz", Positive, "keep every fixed-interface mode below this frequency");
+    push(
+        "mesh.element_size",
+        "m",
+        Positive,
+        "target element size of the wobbling-mass meshes",
+    );
+    push(
+        "mesh.order",
+        "1",
+        OneOf(&[1, 2]),
+        "element order: 1 = Tet4, 2 = Tet10",
+    );
+    push(
+        "reduction.cutoff",
+        "Hz",
+        Positive,
+        "keep every fixed-interface mode below this frequency",
+    );
     for (k, d) in [
-        ("length", "palm wobbling mass: length along the hand axis (x)"),
+        (
+            "length",
+            "palm wobbling mass: length along the hand axis (x)",
+        ),
         ("width", "palm wobbling mass: width (y, radial)"),
-        ("thickness", "palm wobbling mass: thickness (z, palmar-dorsal)"),
-        ("bone_length", "palm bone block (carpals and metacarpals II-V): length (x)"),
+        (
+            "thickness",
+            "palm wobbling mass: thickness (z, palmar-dorsal)",
+        ),
+        (
+            "bone_length",
+            "palm bone block (carpals and metacarpals II-V): length (x)",
+        ),
         ("bone_width", "palm bone block: width (y)"),
         ("bone_thickness", "palm bone block: thickness (z)"),
     ] {
@@ -214,11 +253,36 @@ pub fn schema() -> Vec<ParamSpec> {
     drop(push);
     bushing(&mut s, "palm");
     let mut push = |k: &str, u, r, d: &str| s.push(spec(k.to_string(), u, r, d));
-    push("contact.stiffness", "N/m^e", Positive, "penalty stiffness k of the contact force k*delta^e");
-    push("contact.exponent", "1", Closed(1.0, 3.0), "exponent e of the contact force k*delta^e");
-    push("contact.damping", "N*s/m", NonNegative, "maximum contact damping, reached at the penetration depth");
-    push("contact.penetration_depth", "m", Positive, "penetration over which the contact damping ramps up");
-    push("handle.diameter", "m", Positive, "diameter of the cylindrical handle");
+    push(
+        "contact.stiffness",
+        "N/m^e",
+        Positive,
+        "penalty stiffness k of the contact force k*delta^e",
+    );
+    push(
+        "contact.exponent",
+        "1",
+        Closed(1.0, 3.0),
+        "exponent e of the contact force k*delta^e",
+    );
+    push(
+        "contact.damping",
+        "N*s/m",
+        NonNegative,
+        "maximum contact damping, reached at the penetration depth",
+    );
+    push(
+        "contact.penetration_depth",
+        "m",
+        Positive,
+        "penetration over which the contact damping ramps up",
+    );
+    push(
+        "handle.diameter",
+        "m",
+        Positive,
+        "diameter of the cylindrical handle",
+    );
     push(
         "dummy.angle_deg",
         "deg",
@@ -231,11 +295,36 @@ pub fn schema() -> Vec<ParamSpec> {
         Closed(0.05, 1.0),
         "axial length of each interaction-dummy patch as a fraction of the wobbling-mass length",
     );
-    push("rig.preload", "N", Positive, "static pull on the handle towards the finger");
-    push("rig.amplitude", "N", Positive, "amplitude of the harmonic force on the handle");
-    push("rig.f_min", "Hz", Positive, "lowest frequency of the impedance sweep");
-    push("rig.f_max", "Hz", Positive, "highest frequency of the impedance sweep");
-    push("rig.f_step", "Hz", Positive, "frequency step of the impedance sweep");
+    push(
+        "rig.preload",
+        "N",
+        Positive,
+        "static pull on the handle towards the finger",
+    );
+    push(
+        "rig.amplitude",
+        "N",
+        Positive,
+        "amplitude of the harmonic force on the handle",
+    );
+    push(
+        "rig.f_min",
+        "Hz",
+        Positive,
+        "lowest frequency of the impedance sweep",
+    );
+    push(
+        "rig.f_max",
+        "Hz",
+        Positive,
+        "highest frequency of the impedance sweep",
+    );
+    push(
+        "rig.f_step",
+        "Hz",
+        Positive,
+        "frequency step of the impedance sweep",
+    );
     for ax in ["x", "y", "z"] {
         push(
             &format!("rig.coupling_k_{ax}"),
@@ -255,9 +344,18 @@ pub fn schema() -> Vec<ParamSpec> {
     drop(push);
     // Thumb: CMC and MCP cardans, IP hinge.
     for (k, d) in [
-        ("position_x", "CMC joint centre in the palm frame, x (distal)"),
-        ("position_y", "CMC joint centre in the palm frame, y (radial)"),
-        ("position_z", "CMC joint centre in the palm frame, z (dorsal)"),
+        (
+            "position_x",
+            "CMC joint centre in the palm frame, x (distal)",
+        ),
+        (
+            "position_y",
+            "CMC joint centre in the palm frame, y (radial)",
+        ),
+        (
+            "position_z",
+            "CMC joint centre in the palm frame, z (dorsal)",
+        ),
     ] {
         s.push(spec(format!("thumb.cmc.{k}"), "m", Any, d));
     }
@@ -382,8 +480,11 @@ impl HandParams {
     /// The shipped defaults (`models/hand/default.toml`, embedded in the binary).
     pub fn defaults() -> Self {
         // The embedded file is checked by the tests; failing here would be a build defect.
-        Self::from_toml_str(DEFAULT_TOML, "<built-in defaults: models/hand/default.toml>")
-            .unwrap_or_else(|e| panic!("the embedded default hand parameters are invalid: {e}"))
+        Self::from_toml_str(
+            DEFAULT_TOML,
+            "<built-in defaults: models/hand/default.toml>",
+        )
+        .unwrap_or_else(|e| panic!("the embedded default hand parameters are invalid: {e}"))
     }
 
     /// Reads and validates a parameter file.
@@ -543,7 +644,10 @@ impl HandParams {
 
     /// Geometric rules no single range can express.
     fn check_consistency(&self) -> Result<(), ParamError> {
-        let mut segs: Vec<String> = THUMB_SEGMENTS.iter().map(|s| format!("thumb.{s}")).collect();
+        let mut segs: Vec<String> = THUMB_SEGMENTS
+            .iter()
+            .map(|s| format!("thumb.{s}"))
+            .collect();
         for f in FINGERS {
             segs.extend(FINGER_SEGMENTS.iter().map(|s| format!("{f}.{s}")));
         }
@@ -577,7 +681,11 @@ impl HandParams {
                 )));
             }
         }
-        let (f0, f1, df) = (self.v("rig.f_min"), self.v("rig.f_max"), self.v("rig.f_step"));
+        let (f0, f1, df) = (
+            self.v("rig.f_min"),
+            self.v("rig.f_max"),
+            self.v("rig.f_step"),
+        );
         if f1 <= f0 {
             return Err(self.inconsistent(format!(
                 "`rig.f_max` = {f1} Hz must be above `rig.f_min` = {f0} Hz"

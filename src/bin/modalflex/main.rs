@@ -1,6 +1,7 @@
 //! The `modalflex` command line: a thin layer over the library (see `modalflex --help`).
 
 mod biodyn_cmd;
+mod hand_cmd;
 mod mesh_cmd;
 mod modes_cmd;
 
@@ -29,6 +30,9 @@ enum Command {
     Fit(biodyn_cmd::FitArgs),
     /// H1 estimate of the apparent mass from force and acceleration time signals.
     H1(biodyn_cmd::H1Args),
+    /// The hand model: list its parameters, export it as a multibody model.
+    #[command(subcommand)]
+    Hand(hand_cmd::HandCommand),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +43,7 @@ fn main() -> ExitCode {
         Command::Phalanx(a) => biodyn_cmd::run_phalanx(a),
         Command::Fit(a) => biodyn_cmd::run_fit(a),
         Command::H1(a) => biodyn_cmd::run_h1(a),
+        Command::Hand(c) => hand_cmd::run(c),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
