@@ -12,5 +12,6 @@ pub mod biodyn;
 pub mod fe;
 pub mod hand;
 pub mod io;
+pub mod mbs;
 pub mod mesh;
 pub mod modal;

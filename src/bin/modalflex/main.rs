@@ -4,6 +4,7 @@ mod biodyn_cmd;
 mod hand_cmd;
 mod mesh_cmd;
 mod modes_cmd;
+mod run_cmd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -33,6 +34,8 @@ enum Command {
     /// The hand model: list its parameters, export it as a multibody model.
     #[command(subcommand)]
     Hand(hand_cmd::HandCommand),
+    /// Run a multibody model file: statics, modes, frequency response, transient.
+    Run(run_cmd::RunArgs),
 }
 
 fn main() -> ExitCode {
@@ -44,6 +47,7 @@ fn main() -> ExitCode {
         Command::Fit(a) => biodyn_cmd::run_fit(a),
         Command::H1(a) => biodyn_cmd::run_h1(a),
         Command::Hand(c) => hand_cmd::run(c),
+        Command::Run(a) => run_cmd::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
