@@ -1,0 +1,895 @@
+//! Multibody models of the hand and of the middle-finger rig, generated from the parameters:
+//! bones (rigid solid cylinders, the palm a block), wobbling masses (rigid tubes and a rigid
+//! block with a cavity, or Craig–Bampton bodies meshed from the same geometry), 6D bushings
+//! between each bone and its wobbling mass, hinges and cardans with joint torques on every axis.
+//!
+//! The result is a plain [`ModelFile`] (the `modalflex run` format), so a built model can be
+//! written to TOML and run, and a [`WobblingMassMesh`] per flexible wobbling mass telling what to
+//! reduce. Body names use underscores (`middle_proximal`, `middle_proximal_wm`); markers are
+//! `body.name`. Every frame comes from [`super::geometry`].
+//!
+//! Conventions of the bodies (so that a rigid and a flexible wobbling mass carry the same frame):
+//! the body frame of every finger bone and wobbling mass has its z axis along the bone and its
+//! x axis palmar (the segment's −z); a rigid bone or tube is centred on its body origin, a
+//! flexible tube's body origin is its mesh origin (the proximal end of its axis, the tube
+//! generator's z = 0). Interaction dummies are patches of the tube's outer surface centred on
+//! the palmar side (polar angle 0 in the mesh frame).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+
+use super::geometry::{HandGeometry, HandSegment, JointKind, hand_geometry, tube_mesh_to_segment};
+use super::params::HandParams;
+use crate::fe::Material;
+use crate::mbs::model::{
+    BodySpec, ContactSpec, ForceSpec, FreqRange, FrfSpec, JointSpec, JointSpringSpec, MarkerSpec,
+    ModelFile, ModelHeader, OneOrSix, ProbeSpec, RotationSpec, ShapeSpec, SignalSpec, StaticsSpec,
+};
+use crate::mesh::generate::{BoxCavitySpec, BoxSpec, TubeSpec, box_with_cavity, tube};
+use crate::mesh::{ElementOrder, TetMesh};
+use crate::modal::build::ReductionSpec;
+use crate::modal::damping::Damping;
+use crate::modal::interface::{InterfaceSpec, Spider, Weighting};
+
+/// How the wobbling masses are represented.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Variant {
+    /// Rigid tubes (and a rigid palm block) with the mass properties of their geometry.
+    Rigid,
+    /// Craig–Bampton bodies meshed from the same geometry, reduced at the cutoff.
+    Flexible,
+}
+
+impl Variant {
+    /// `rigid` or `flexible`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Variant::Rigid => "rigid",
+            Variant::Flexible => "flexible",
+        }
+    }
+}
+
+/// Errors of building a hand model.
+#[derive(Debug, thiserror::Error)]
+pub enum HandError {
+    /// A parameter problem.
+    #[error(transparent)]
+    Params(#[from] super::params::ParamError),
+    /// Meshing a wobbling mass failed.
+    #[error("meshing wobbling mass `{body}`: {source}")]
+    Mesh {
+        /// The body.
+        body: String,
+        /// Underlying error.
+        #[source]
+        source: crate::mesh::MeshError,
+    },
+    /// The rig geometry is impossible with these parameters.
+    #[error("rig geometry: {0}")]
+    Geometry(String),
+    /// A multibody error (model build, statics, FRF).
+    #[error(transparent)]
+    Mbs(#[from] crate::mbs::MbsError),
+    /// A reduction failed.
+    #[error("reducing wobbling mass `{body}`: {message}")]
+    Reduction {
+        /// The body.
+        body: String,
+        /// What went wrong.
+        message: String,
+    },
+    /// A file could not be written.
+    #[error(transparent)]
+    Write(#[from] crate::io::WriteError),
+    /// Measured data that cannot be used.
+    #[error("{path}: {message}")]
+    Data {
+        /// The data file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A bad option.
+    #[error("{0}")]
+    Option(String),
+    /// I/O error on a folder.
+    #[error("{path}: {source}")]
+    Io {
+        /// Path.
+        path: PathBuf,
+        /// Underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// How a wobbling-mass mesh is generated (cheap to keep; [`MeshRecipe::mesh`] makes it).
+#[derive(Clone, Debug, PartialEq)]
+pub enum MeshRecipe {
+    /// A finger tube along z (generator frame), sets `bore`, `outer`, `ends`.
+    Tube(TubeSpec),
+    /// The palm block with its bone cavity, sets `cavity`, `xmin` … `zmax`.
+    Block(BoxCavitySpec),
+}
+
+impl MeshRecipe {
+    /// Generates the mesh.
+    pub fn mesh(&self) -> Result<TetMesh, crate::mesh::MeshError> {
+        match self {
+            MeshRecipe::Tube(t) => tube(t),
+            MeshRecipe::Block(b) => box_with_cavity(b),
+        }
+    }
+}
+
+/// A flexible wobbling mass to reduce: how to mesh it (in its own frame) and the reduction spec
+/// whose `mesh` path is where [`HandModel::write_meshes`] puts the mesh.
+#[derive(Clone, Debug)]
+pub struct WobblingMassMesh {
+    /// Body name in the model.
+    pub body: String,
+    /// How its mesh is generated.
+    pub recipe: MeshRecipe,
+    /// Reduction spec (material, patches, interfaces, cutoff, damping).
+    pub spec: ReductionSpec,
+    /// Cache file of the reduced body.
+    pub cache: PathBuf,
+}
+
+/// Where a built model's flexible bodies keep their files.
+#[derive(Clone, Debug)]
+pub struct FileLayout {
+    /// Folder of the generated wobbling-mass meshes (`NAME.msh`).
+    pub mesh_dir: PathBuf,
+    /// Folder of the reduced bodies (`NAME.mfb`), the provenance-checked cache.
+    pub cache_dir: PathBuf,
+}
+
+/// A built model and what it needs.
+#[derive(Clone, Debug)]
+pub struct HandModel {
+    /// The multibody model.
+    pub model: ModelFile,
+    /// The variant.
+    pub variant: Variant,
+    /// Flexible wobbling masses to mesh and reduce (empty for the rigid variant).
+    pub wobbling_masses: Vec<WobblingMassMesh>,
+    /// Total mass of bones and wobbling masses from their geometry and densities (kg).
+    pub mass_kg: f64,
+    /// Names of the bone bodies and of the wobbling-mass bodies.
+    pub bones: Vec<String>,
+    /// Names of the wobbling-mass bodies, in bone order.
+    pub wobbling: Vec<String>,
+    /// Rig only: geometric facts (handle centre, pull direction, initial penetrations).
+    pub rig: Option<RigGeometry>,
+}
+
+impl HandModel {
+    /// Generates the wobbling-mass meshes and writes them (Gmsh 4.1) to the paths their specs
+    /// name (atomically); an existing file with the same mesh is left untouched, so its hash and
+    /// the cached reductions stay valid.
+    pub fn write_meshes(&self) -> Result<(), HandError> {
+        for w in &self.wobbling_masses {
+            let mesh = w.recipe.mesh().map_err(|source| HandError::Mesh {
+                body: w.body.clone(),
+                source,
+            })?;
+            if let Some(d) = w.spec.mesh.parent()
+                && !d.as_os_str().is_empty()
+            {
+                std::fs::create_dir_all(d).map_err(|source| HandError::Io {
+                    path: d.to_path_buf(),
+                    source,
+                })?;
+            }
+            // Unchanged content keeps the file (and so its hash, and the cache) as it is.
+            if let Ok(old) = crate::mesh::gmsh::read_msh(&w.spec.mesh)
+                && old.nodes() == mesh.nodes()
+                && old.elements() == mesh.elements()
+                && old.node_sets() == mesh.node_sets()
+            {
+                continue;
+            }
+            crate::mesh::gmsh::write_msh41(&mesh, &w.spec.mesh).map_err(|source| {
+                HandError::Mesh {
+                    body: w.body.clone(),
+                    source,
+                }
+            })?;
+        }
+        Ok(())
+    }
+}
+
+/// Geometry of the middle-finger rig (palm frame = world, m).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RigGeometry {
+    /// Handle axis point (the centre of its cross-section in the finger plane).
+    pub handle_centre: [f64; 3],
+    /// Handle axis direction (unit).
+    pub handle_axis: [f64; 3],
+    /// Pull direction of the preload and the dynamic force (unit, from the handle towards the
+    /// MCP joint).
+    pub pull: [f64; 3],
+    /// Initial penetration of the proximal and distal wobbling masses into the handle (m;
+    /// negative: a gap).
+    pub penetration: [f64; 2],
+}
+
+fn arr(v: Vector3<f64>) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+fn parr(v: Point3<f64>) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+/// Body name of a segment key (`middle.proximal` → `middle_proximal`).
+pub fn body_name(segment_key: &str) -> String {
+    segment_key.replace('.', "_")
+}
+
+/// Rotation spec of a frame given by its rotation.
+fn rot(q: &UnitQuaternion<f64>) -> RotationSpec {
+    let m = q.to_rotation_matrix();
+    let c = |k: usize| {
+        let v = m.matrix().column(k);
+        Some([v[0], v[1], v[2]])
+    };
+    RotationSpec {
+        z_axis: c(2),
+        x_axis: c(0),
+        ..Default::default()
+    }
+}
+
+/// World frame of a segment body (z along the bone, x palmar).
+fn body_rotation(seg: &HandSegment) -> UnitQuaternion<f64> {
+    seg.frame.rotation * tube_mesh_to_segment()
+}
+
+struct Builder<'a> {
+    p: &'a HandParams,
+    variant: Variant,
+    files: &'a FileLayout,
+    model: ModelFile,
+    wobbling_masses: Vec<WobblingMassMesh>,
+    mass: f64,
+    bones: Vec<String>,
+    wobbling: Vec<String>,
+}
+
+impl<'a> Builder<'a> {
+    fn new(p: &'a HandParams, variant: Variant, files: &'a FileLayout, name: &str) -> Self {
+        Builder {
+            p,
+            variant,
+            files,
+            model: ModelFile {
+                model: ModelHeader {
+                    name: format!("{name}-{}", variant.name()),
+                    description: Some(format!(
+                        "generated by modalflex from {} ({} wobbling masses)",
+                        p.source(),
+                        variant.name()
+                    )),
+                    gravity: None,
+                },
+                ..Default::default()
+            },
+            wobbling_masses: Vec::new(),
+            mass: 0.0,
+            bones: Vec::new(),
+            wobbling: Vec::new(),
+        }
+    }
+
+    fn marker(&mut self, body: &str, name: &str, frame: &Isometry3<f64>) {
+        self.model.markers.push(MarkerSpec {
+            name: name.to_string(),
+            body: body.to_string(),
+            position: parr(frame.translation.vector.into()),
+            rotation: Some(rot(&frame.rotation)),
+            frame: Some("world".into()),
+        });
+    }
+
+    fn bushing(&mut self, seg_key: &str, bone: &str, wm: &str, wm_marker: &str) {
+        let k = |s: &str| self.p.v(&format!("{seg_key}.bushing.{s}"));
+        // Marker axes: z along the bone (axial), x and y radial.
+        let stiffness = [
+            k("k_radial"),
+            k("k_radial"),
+            k("k_axial"),
+            k("kr_radial"),
+            k("kr_radial"),
+            k("kr_axial"),
+        ];
+        let damping = [
+            k("c_radial"),
+            k("c_radial"),
+            k("c_axial"),
+            k("cr_radial"),
+            k("cr_radial"),
+            k("cr_axial"),
+        ];
+        self.model.forces.push(ForceSpec {
+            name: format!("{wm}_bushing"),
+            kind: "bushing".into(),
+            i: Some(format!("{bone}.wm")),
+            j: Some(format!("{wm}.{wm_marker}")),
+            stiffness: Some(OneOrSix::Six(stiffness)),
+            damping: Some(OneOrSix::Six(damping)),
+            ..Default::default()
+        });
+    }
+
+    /// Adds a finger/thumb segment: bone, wobbling mass, bushing, and the dummy marker at
+    /// `dummy_x` (m along the tube from its proximal end). Returns the wobbling-mass body name
+    /// and the name of its dummy marker.
+    fn segment(&mut self, seg: &HandSegment, dummy_x: f64) -> Result<(String, String), HandError> {
+        let bone = body_name(&seg.key);
+        let wm = format!("{bone}_wm");
+        let q = body_rotation(seg);
+        let rho_b = self.p.v("bone.density");
+        let rho_t = self.p.v("tissue.density");
+        let (rb, ro) = (0.5 * seg.bone_diameter, 0.5 * seg.outer_diameter);
+        let lt = seg.tube_length;
+        self.model.bodies.push(BodySpec {
+            name: bone.clone(),
+            kind: "rigid".into(),
+            shape: Some(ShapeSpec {
+                kind: "cylinder".into(),
+                radius: Some(rb),
+                length: Some(seg.length),
+                ..Default::default()
+            }),
+            density: Some(rho_b),
+            position: Some(parr(seg.point([0.5 * seg.length, 0.0, 0.0]))),
+            rotation: Some(rot(&q)),
+            ..Default::default()
+        });
+        self.mass += rho_b * std::f64::consts::PI * rb * rb * seg.length;
+        self.mass += rho_t * std::f64::consts::PI * (ro * ro - rb * rb) * lt;
+        // Bushing point: the centre of the tube on the bone axis (the bore centroid).
+        let centre = Isometry3::from_parts(
+            Translation3::from(seg.point([0.5 * lt, 0.0, 0.0]).coords),
+            q,
+        );
+        let dummy = Isometry3::from_parts(
+            Translation3::from(seg.point([dummy_x, 0.0, 0.0]).coords),
+            q,
+        );
+        self.marker(&bone, "wm", &centre);
+        match self.variant {
+            Variant::Rigid => {
+                self.model.bodies.push(BodySpec {
+                    name: wm.clone(),
+                    kind: "rigid".into(),
+                    shape: Some(ShapeSpec {
+                        kind: "tube".into(),
+                        outer_radius: Some(ro),
+                        inner_radius: Some(rb),
+                        length: Some(lt),
+                        ..Default::default()
+                    }),
+                    density: Some(rho_t),
+                    position: Some(parr(centre.translation.vector.into())),
+                    rotation: Some(rot(&q)),
+                    ..Default::default()
+                });
+                self.marker(&wm, "bone", &centre);
+                self.marker(&wm, "dummy", &dummy);
+            }
+            Variant::Flexible => {
+                let recipe = MeshRecipe::Tube(self.tube_spec(seg));
+                // Fail early (naming the body) on a geometry the generator refuses.
+                crate::mesh::generate::tube_divisions(&self.tube_spec(seg)).map_err(|source| {
+                    HandError::Mesh {
+                        body: wm.clone(),
+                        source,
+                    }
+                })?;
+                let half = 0.5 * self.p.v("dummy.angle_deg");
+                let len = (self.p.v("dummy.length_fraction") * lt).min(lt);
+                let z0 = (dummy_x - 0.5 * len).clamp(0.0, lt - len);
+                // A hair beyond the patch ends so that nodes on them are taken.
+                let tol = 1e-9 * lt;
+                let mut patches = BTreeMap::new();
+                patches.insert(
+                    "dummy".to_string(),
+                    format!("sector:{},{},{},{}", -half, half, z0 - tol, z0 + len + tol),
+                );
+                let interfaces = vec![
+                    InterfaceSpec {
+                        name: "bone".into(),
+                        set: "bore".into(),
+                        spider: Spider::Rigid,
+                        weighting: Weighting::default(),
+                        position: Some([0.0, 0.0, 0.5 * lt]),
+                    },
+                    InterfaceSpec {
+                        name: "dummy".into(),
+                        set: "dummy".into(),
+                        spider: Spider::Rigid,
+                        weighting: Weighting::default(),
+                        position: Some([0.0, 0.0, dummy_x]),
+                    },
+                ];
+                let spec = ReductionSpec {
+                    mesh: self.files.mesh_dir.join(format!("{wm}.msh")),
+                    material: self.tissue()?,
+                    patches,
+                    interfaces,
+                    max_freq_hz: self.p.v("reduction.cutoff"),
+                    damping: Damping::ConstantRatio {
+                        ratio: self.p.v("tissue.damping_ratio"),
+                    },
+                    keep_shapes: false,
+                };
+                let cache = self.files.cache_dir.join(format!("{wm}.mfb"));
+                self.model.bodies.push(BodySpec {
+                    name: wm.clone(),
+                    kind: "flexible".into(),
+                    position: Some(parr(seg.point([0.0, 0.0, 0.0]))),
+                    rotation: Some(rot(&q)),
+                    reduction: Some(spec.clone()),
+                    cache: Some(cache.display().to_string()),
+                    ..Default::default()
+                });
+                self.wobbling_masses.push(WobblingMassMesh {
+                    body: wm.clone(),
+                    recipe,
+                    spec,
+                    cache,
+                });
+            }
+        }
+        self.bushing(&seg.key, &bone, &wm, "bone");
+        self.bones.push(bone);
+        self.wobbling.push(wm.clone());
+        Ok((wm, "dummy".into()))
+    }
+
+    fn tissue(&self) -> Result<Material, HandError> {
+        Material::new(
+            self.p.v("tissue.youngs_modulus"),
+            self.p.v("tissue.poisson_ratio"),
+            self.p.v("tissue.density"),
+        )
+        .map_err(|e| HandError::Geometry(e.to_string()))
+    }
+
+    fn order(&self) -> ElementOrder {
+        if self.p.v("mesh.order") == 1.0 {
+            ElementOrder::Tet4
+        } else {
+            ElementOrder::Tet10
+        }
+    }
+
+    fn tube_spec(&self, seg: &HandSegment) -> TubeSpec {
+        TubeSpec {
+            outer_diameter: seg.outer_diameter,
+            inner_diameter: seg.bone_diameter,
+            length: seg.tube_length,
+            size: self.p.v("mesh.element_size"),
+            order: self.order(),
+        }
+    }
+
+    /// A joint between two bodies at a hand joint (cardan: universal, hinge: revolute) with
+    /// joint torques on every free axis, neutral at the posture.
+    fn joint(&mut self, name: &str, kind: JointKind, frame: &Isometry3<f64>, parent: &str, child: &str, flexion: f64, abduction: f64) {
+        let p = self.p;
+        let k = |s: &str| p.v(&format!("{name}.{s}"));
+        // Marker axes: cardan — x = the parent's z (abduction, first axis), y = y (flexion,
+        // second axis); hinge — z = y (flexion). The child marker is the parent one turned by
+        // the posture, so the joint coordinates start at the posture angles.
+        let axes = match kind {
+            JointKind::Cardan => nalgebra::Matrix3::from_columns(&[Vector3::z(), Vector3::y(), -Vector3::x()]),
+            JointKind::Hinge => nalgebra::Matrix3::from_columns(&[Vector3::x(), -Vector3::z(), Vector3::y()]),
+        };
+        let m = UnitQuaternion::from_matrix(&axes);
+        let turn = match kind {
+            JointKind::Cardan => {
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), abduction)
+                    * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), flexion)
+            }
+            JointKind::Hinge => UnitQuaternion::from_axis_angle(&Vector3::y_axis(), flexion),
+        };
+        let a = Isometry3::from_parts(frame.translation, frame.rotation * m);
+        let b = Isometry3::from_parts(frame.translation, frame.rotation * turn * m);
+        let jn = name.replace('.', "_");
+        self.marker(parent, &jn, &a);
+        self.marker(child, &jn, &b);
+        let springs = match kind {
+            JointKind::Cardan => vec![
+                JointSpringSpec {
+                    axis: "rx".into(),
+                    stiffness: k("k_abduction"),
+                    damping: k("c_abduction"),
+                    neutral: abduction,
+                },
+                JointSpringSpec {
+                    axis: "ry".into(),
+                    stiffness: k("k_flexion"),
+                    damping: k("c_flexion"),
+                    neutral: flexion,
+                },
+            ],
+            JointKind::Hinge => vec![JointSpringSpec {
+                axis: "rz".into(),
+                stiffness: k("k_flexion"),
+                damping: k("c_flexion"),
+                neutral: flexion,
+            }],
+        };
+        self.model.joints.push(JointSpec {
+            name: jn.clone(),
+            kind: match kind {
+                JointKind::Cardan => "universal",
+                JointKind::Hinge => "revolute",
+            }
+            .into(),
+            i: format!("{parent}.{jn}"),
+            j: format!("{child}.{jn}"),
+            free: None,
+            springs,
+        });
+    }
+
+    fn finish(self, rig: Option<RigGeometry>) -> HandModel {
+        HandModel {
+            model: self.model,
+            variant: self.variant,
+            wobbling_masses: self.wobbling_masses,
+            mass_kg: self.mass,
+            bones: self.bones,
+            wobbling: self.wobbling,
+            rig,
+        }
+    }
+}
+
+/// Position along a tube (m from its proximal end, within [0, tube length]) of the point of its
+/// axis nearest to a world point, and the distance from that axis point.
+fn nearest_on_axis(seg: &HandSegment, world: &Point3<f64>) -> (f64, f64) {
+    let local = seg.frame.inverse() * world;
+    let x = local.x.clamp(0.0, seg.tube_length);
+    let d = (local - Point3::new(x, 0.0, 0.0)).norm();
+    (x, d)
+}
+
+/// The middle-finger impedance rig of the hand paper (Fig. 5): a massless coupling dummy on a
+/// 3D spring-damper to ground (translations only), the MCP cardan and the PIP and DIP hinges
+/// with joint torques, the middle wobbling mass's interaction dummy fixed to a massless handle
+/// that slides on a prismatic joint along the pull direction (from the handle axis towards the
+/// MCP joint), the proximal and distal wobbling masses in penalty contact with the handle
+/// cylinder, a static preload and the driving-point impedance at the handle.
+pub fn build_rig(p: &HandParams, variant: Variant, files: &FileLayout) -> Result<HandModel, HandError> {
+    let g = hand_geometry(p);
+    let seg = |s: &str| {
+        g.segment(&format!("middle.{s}"))
+            .cloned()
+            .ok_or_else(|| HandError::Geometry(format!("no segment middle.{s}")))
+    };
+    let (prox, mid, dist) = (seg("proximal")?, seg("middle")?, seg("distal")?);
+    let r_h = 0.5 * p.v("handle.diameter");
+    // The handle rests on the palmar surface of the middle wobbling mass at its midpoint.
+    let xm = 0.5 * mid.tube_length;
+    let centre = mid.point([xm, 0.0, -(0.5 * mid.outer_diameter + r_h)]);
+    let axis = mid.frame.rotation * Vector3::y();
+    let mcp = prox.point([0.0, 0.0, 0.0]);
+    let to_mcp = mcp - centre;
+    if to_mcp.norm() < r_h {
+        return Err(HandError::Geometry(
+            "the MCP joint lies inside the handle: check the posture and the handle diameter".into(),
+        ));
+    }
+    let pull = to_mcp.normalize();
+    let (xp, dp) = nearest_on_axis(&prox, &centre);
+    let (xd, dd) = nearest_on_axis(&dist, &centre);
+    let pen = [
+        r_h + 0.5 * prox.outer_diameter - dp,
+        r_h + 0.5 * dist.outer_diameter - dd,
+    ];
+    let mut b = Builder::new(p, variant, files, "middle-finger-rig");
+    b.model.statics = Some(StaticsSpec {
+        tolerance: 1e-10,
+        max_iterations: 100,
+    });
+    // Coupling dummy: massless, translations only, spring-damper to ground per world axis.
+    b.model.bodies.push(BodySpec {
+        name: "coupling".into(),
+        kind: "massless".into(),
+        position: Some(parr(mcp)),
+        ..Default::default()
+    });
+    let at_mcp = Isometry3::from_parts(Translation3::from(mcp.coords), UnitQuaternion::identity());
+    b.marker("ground", "coupling", &at_mcp);
+    b.marker("coupling", "ground", &at_mcp);
+    let springs = ["x", "y", "z"]
+        .iter()
+        .map(|ax| JointSpringSpec {
+            axis: ax.to_string(),
+            stiffness: p.v(&format!("rig.coupling_k_{ax}")),
+            damping: p.v(&format!("rig.coupling_c_{ax}")),
+            neutral: 0.0,
+        })
+        .collect();
+    b.model.joints.push(JointSpec {
+        name: "coupling".into(),
+        kind: "generic".into(),
+        i: "ground.coupling".into(),
+        j: "coupling.ground".into(),
+        free: Some(vec!["x".into(), "y".into(), "z".into()]),
+        springs,
+    });
+    let (wm_p, _) = b.segment(&prox, xp)?;
+    let (wm_m, _) = b.segment(&mid, xm)?;
+    let (wm_d, _) = b.segment(&dist, xd)?;
+    for j in &g.joints {
+        if !j.name.starts_with("middle.") {
+            continue;
+        }
+        let parent = if j.parent == "palm" {
+            "coupling".to_string()
+        } else {
+            body_name(&j.parent)
+        };
+        b.joint(&j.name, j.kind, &j.frame, &parent, &body_name(&j.child), j.flexion, j.abduction);
+    }
+    // Handle: massless, sliding along the pull direction, welded to the middle dummy.
+    let q_pull = UnitQuaternion::rotation_between(&Vector3::z(), &pull)
+        .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+    let q_axis = UnitQuaternion::rotation_between(&Vector3::z(), &axis)
+        .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+    b.model.bodies.push(BodySpec {
+        name: "handle".into(),
+        kind: "massless".into(),
+        position: Some(parr(centre)),
+        ..Default::default()
+    });
+    let slide = Isometry3::from_parts(Translation3::from(centre.coords), q_pull);
+    b.marker("ground", "handle", &slide);
+    b.marker("handle", "slide", &slide);
+    b.marker("handle", "axis", &Isometry3::from_parts(Translation3::from(centre.coords), q_axis));
+    let weld = Isometry3::from_parts(
+        Translation3::from(mid.point([xm, 0.0, 0.0]).coords),
+        body_rotation(&mid),
+    );
+    b.marker("handle", "weld", &weld);
+    b.model.joints.push(JointSpec {
+        name: "handle_slide".into(),
+        kind: "prismatic".into(),
+        i: "ground.handle".into(),
+        j: "handle.slide".into(),
+        free: None,
+        springs: vec![],
+    });
+    b.model.joints.push(JointSpec {
+        name: "handle_weld".into(),
+        kind: "fixed".into(),
+        i: "handle.weld".into(),
+        j: format!("{wm_m}.dummy"),
+        free: None,
+        springs: vec![],
+    });
+    for (wm, seg) in [(&wm_p, &prox), (&wm_d, &dist)] {
+        b.model.contacts.push(ContactSpec {
+            name: format!("{wm}_handle"),
+            handle: "handle.axis".into(),
+            handle_radius: r_h,
+            handle_length: None,
+            other: format!("{wm}.dummy"),
+            shape: "sphere".into(),
+            radius: 0.5 * seg.outer_diameter,
+            length: None,
+            stiffness: p.v("contact.stiffness"),
+            exponent: p.v("contact.exponent"),
+            damping: p.v("contact.damping"),
+            penetration_depth: p.v("contact.penetration_depth"),
+        });
+    }
+    b.model.forces.push(ForceSpec {
+        name: "preload".into(),
+        kind: "force".into(),
+        marker: Some("handle.slide".into()),
+        direction: Some(arr(pull)),
+        signal: Some(SignalSpec {
+            kind: "constant".into(),
+            value: Some(p.v("rig.preload")),
+            ..Default::default()
+        }),
+        ..Default::default()
+    });
+    b.model.frf = Some(FrfSpec {
+        input: ProbeSpec {
+            marker: "handle.slide".into(),
+            direction: arr(pull),
+            rotational: false,
+        },
+        output: None,
+        quantity: "impedance".into(),
+        freq_hz: FreqRange {
+            start: p.v("rig.f_min"),
+            stop: p.v("rig.f_max"),
+            step: p.v("rig.f_step"),
+        },
+        method: None,
+    });
+    let rig = RigGeometry {
+        handle_centre: parr(centre),
+        handle_axis: arr(axis),
+        pull: arr(pull),
+        penetration: pen,
+    };
+    Ok(b.finish(Some(rig)))
+}
+
+/// The whole hand (hand paper, Fig. 2): 16 bones each with a wobbling mass on a 6D bushing (32
+/// bodies), the palm bone welded to ground, CMC and MCP cardans, thumb IP, PIP and DIP hinges
+/// with joint torques on every axis. Interaction dummies sit at the middle of each finger
+/// wobbling mass's palmar side (and at the palmar face of the palm's).
+pub fn build_hand(p: &HandParams, variant: Variant, files: &FileLayout) -> Result<HandModel, HandError> {
+    let g: HandGeometry = hand_geometry(p);
+    let mut b = Builder::new(p, variant, files, "hand");
+    b.model.statics = Some(StaticsSpec {
+        tolerance: 1e-10,
+        max_iterations: 100,
+    });
+    palm(&mut b, &g)?;
+    for s in &g.segments {
+        b.segment(s, 0.5 * s.tube_length)?;
+    }
+    for j in &g.joints {
+        b.joint(&j.name, j.kind, &j.frame, &body_name(&j.parent), &body_name(&j.child), j.flexion, j.abduction);
+    }
+    Ok(b.finish(None))
+}
+
+/// The palm: a bone block welded to ground and its wobbling mass (a block with the bone as its
+/// cavity) on a bushing.
+fn palm(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandError> {
+    let rho_b = b.p.v("bone.density");
+    let rho_t = b.p.v("tissue.density");
+    let (lb, lt) = (g.palm_bone, g.palm_tissue);
+    b.model.bodies.push(BodySpec {
+        name: "palm".into(),
+        kind: "rigid".into(),
+        shape: Some(ShapeSpec {
+            kind: "box".into(),
+            size: Some(lb),
+            ..Default::default()
+        }),
+        density: Some(rho_b),
+        ..Default::default()
+    });
+    b.mass += rho_b * lb[0] * lb[1] * lb[2];
+    b.mass += rho_t * (lt[0] * lt[1] * lt[2] - lb[0] * lb[1] * lb[2]);
+    let origin = Isometry3::identity();
+    b.marker("ground", "palm", &origin);
+    b.marker("palm", "ground", &origin);
+    b.marker("palm", "wm", &origin);
+    b.model.joints.push(JointSpec {
+        name: "palm_ground".into(),
+        kind: "fixed".into(),
+        i: "ground.palm".into(),
+        j: "palm.ground".into(),
+        free: None,
+        springs: vec![],
+    });
+    let dummy = Isometry3::translation(0.0, 0.0, -0.5 * lt[2]);
+    match b.variant {
+        Variant::Rigid => {
+            let block = super::geometry::block_with_cavity(lt, lb, rho_t);
+            let i = block.inertia;
+            b.model.bodies.push(BodySpec {
+                name: "palm_wm".into(),
+                kind: "rigid".into(),
+                mass: Some(block.mass),
+                inertia: Some([i[(0, 0)], i[(1, 1)], i[(2, 2)]]),
+                ..Default::default()
+            });
+            b.marker("palm_wm", "bone", &origin);
+            b.marker("palm_wm", "dummy", &dummy);
+        }
+        Variant::Flexible => {
+            // The box generator spans [0, l]: the mesh frame is shifted by half the edges.
+            let h = b.p.v("mesh.element_size");
+            let half = Vector3::new(0.5 * lt[0], 0.5 * lt[1], 0.5 * lt[2]);
+            let cmin = [half.x - 0.5 * lb[0], half.y - 0.5 * lb[1], half.z - 0.5 * lb[2]];
+            let cmax = [half.x + 0.5 * lb[0], half.y + 0.5 * lb[1], half.z + 0.5 * lb[2]];
+            let recipe = MeshRecipe::Block(BoxCavitySpec {
+                outer: BoxSpec {
+                    lx: lt[0],
+                    ly: lt[1],
+                    lz: lt[2],
+                    size: h,
+                    order: b.order(),
+                },
+                cavity_min: cmin,
+                cavity_max: cmax,
+            });
+            let (x0, x1) = (half.x - 0.3 * lt[0], half.x + 0.3 * lt[0]);
+            let (y0, y1) = (half.y - 0.3 * lt[1], half.y + 0.3 * lt[1]);
+            let tol = 1e-9 * lt[2];
+            let mut patches = BTreeMap::new();
+            patches.insert("dummy".to_string(), format!("box:{x0},{x1},{y0},{y1},{},{}", -tol, tol));
+            let spec = ReductionSpec {
+                mesh: b.files.mesh_dir.join("palm_wm.msh"),
+                material: b.tissue()?,
+                patches,
+                interfaces: vec![
+                    InterfaceSpec {
+                        name: "bone".into(),
+                        set: "cavity".into(),
+                        spider: Spider::Rigid,
+                        weighting: Weighting::default(),
+                        position: Some([half.x, half.y, half.z]),
+                    },
+                    InterfaceSpec {
+                        name: "dummy".into(),
+                        set: "dummy".into(),
+                        spider: Spider::Rigid,
+                        weighting: Weighting::default(),
+                        position: Some([half.x, half.y, 0.0]),
+                    },
+                ],
+                max_freq_hz: b.p.v("reduction.cutoff"),
+                damping: Damping::ConstantRatio {
+                    ratio: b.p.v("tissue.damping_ratio"),
+                },
+                keep_shapes: false,
+            };
+            let cache = b.files.cache_dir.join("palm_wm.mfb");
+            b.model.bodies.push(BodySpec {
+                name: "palm_wm".into(),
+                kind: "flexible".into(),
+                position: Some(arr(-half)),
+                reduction: Some(spec.clone()),
+                cache: Some(cache.display().to_string()),
+                ..Default::default()
+            });
+            b.wobbling_masses.push(WobblingMassMesh {
+                body: "palm_wm".into(),
+                recipe,
+                spec,
+                cache,
+            });
+        }
+    }
+    // The palm's bushing markers keep the palm axes (those of the flexible mesh's interface):
+    // axial = palm x.
+    let k = |s: &str| b.p.v(&format!("palm.bushing.{s}"));
+    let stiffness = [k("k_axial"), k("k_radial"), k("k_radial"), k("kr_axial"), k("kr_radial"), k("kr_radial")];
+    let damping = [k("c_axial"), k("c_radial"), k("c_radial"), k("cr_axial"), k("cr_radial"), k("cr_radial")];
+    b.model.forces.push(ForceSpec {
+        name: "palm_wm_bushing".into(),
+        kind: "bushing".into(),
+        i: Some("palm.wm".into()),
+        j: Some("palm_wm.bone".into()),
+        stiffness: Some(OneOrSix::Six(stiffness)),
+        damping: Some(OneOrSix::Six(damping)),
+        ..Default::default()
+    });
+    b.bones.push("palm".into());
+    b.wobbling.push("palm_wm".into());
+    Ok(())
+}
+
+/// Relative paths for an exported model: meshes and cache beside the model file.
+pub fn export_layout(model_path: &Path) -> FileLayout {
+    let stem = model_path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "hand".into());
+    FileLayout {
+        mesh_dir: PathBuf::from(format!("{stem}-meshes")),
+        cache_dir: PathBuf::from(format!("{stem}-cache")),
+    }
+}
