@@ -5,15 +5,18 @@
 //! ([`reduced`], [`damping`]).
 
 pub mod build;
+pub mod bundle;
 pub mod craig_bampton;
 pub mod damping;
 pub mod eigen;
+pub mod frf;
 pub mod interface;
 pub(crate) mod lanczos;
 pub mod mfb;
 pub mod participation;
 pub mod reduced;
 pub mod shift;
+pub mod truncation;
 
 pub use craig_bampton::{CbError, CbOptions};
 pub use damping::Damping;
