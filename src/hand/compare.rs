@@ -155,7 +155,10 @@ pub fn reduce_all(
             modes_kept: rb.n_modes(),
             fe_dofs: 3 * rb.nodes().len(),
             from_cache: cached,
-            reduction_s: rb.timing().total,
+            reduction_s: {
+                let t = rb.timing();
+                t.transform + t.constraint_modes + t.eigen + t.reduced
+            },
             mass_kg: rb.mass_kg(),
         };
         progress(&format!(
@@ -201,7 +204,12 @@ fn flex_source(p: &HandParams, model: &HandModel, set: &ReducedSet) -> Result<Me
                 message: err.to_string(),
             })?
         };
-        let body = scaled.with_damping(w.spec.damping.clone());
+        let body = scaled
+            .with_damping(w.spec.damping.clone())
+            .map_err(|err| HandError::Reduction {
+                body: w.body.clone(),
+                message: err.to_string(),
+            })?;
         src.insert(&w.body, &body, "hand model")?;
     }
     Ok(src)

@@ -5,6 +5,7 @@
 //! Arrows point down the pipeline: `hand` builds `mbs` models; `mbs` never imports `hand`.
 
 pub mod build;
+pub mod compare;
 pub mod geometry;
 pub mod params;
 
