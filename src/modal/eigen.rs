@@ -22,12 +22,13 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use faer::sparse::SparseColMatRef;
-use faer::sparse::linalg::matmul::sparse_dense_matmul;
-use faer::{Accum, Mat, MatRef, Par};
+use faer::sparse::{SparseColMat, SparseColMatRef, SymbolicSparseColMat};
+use faer::{Mat, MatRef, Par};
 
-use super::lanczos::{self, Locked, LowerGoal, RitzPair, RunConfig, UpperGoal};
+use super::lanczos::{self, LowerGoal, RitzPair, RunConfig, UpperGoal};
+use super::ordering::FillOrdering;
 use super::shift::{ShiftAnalysis, ShiftedFactor};
+use super::spmm::sym_times;
 
 /// Errors of the eigen solution.
 #[derive(Debug, thiserror::Error)]
@@ -119,8 +120,14 @@ pub struct EigenOptions {
     pub par: Par,
     /// Seed of the random start blocks (results are reproducible for a given seed).
     pub seed: u64,
-    /// Optional progress reporting.
+    /// Optional progress reporting: one line per factorisation and per Lanczos run.
     pub progress: Option<Progress>,
+    /// Fill-reducing ordering of the shifted factorisations (default: nested dissection of
+    /// the node graph).
+    pub ordering: FillOrdering,
+    /// Also send per-step Lanczos diagnostics (Ritz values, residuals, convergence counts)
+    /// to `progress` (default off; replaces the former `MODALFLEX_DEBUG_STEPS` variable).
+    pub trace_steps: bool,
 }
 
 impl Default for EigenOptions {
@@ -132,6 +139,8 @@ impl Default for EigenOptions {
             par: Par::rayon(0),
             seed: 0x6d6f_6461_6c66_6c78,
             progress: None,
+            ordering: FillOrdering::default(),
+            trace_steps: false,
         }
     }
 }
@@ -155,6 +164,55 @@ pub struct EigenStats {
     pub max_backward_error: f64,
     /// Stored values of one LDLᵀ factor (memory: 8 bytes each).
     pub factor_values: usize,
+    /// Where the wall time went, summed over the whole solution (s).
+    pub time: EigenTimes,
+    /// One record per Lanczos run, in the order they were made.
+    pub runs: Vec<RunStats>,
+}
+
+/// Wall time (s) of the stages of the eigen solution. Under load or with several threads the
+/// stages are wall-clock intervals of one thread, so they add up to about the total.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct EigenTimes {
+    /// Symbolic analysis (ordering and elimination tree) of the shared pattern, once.
+    pub analysis_s: f64,
+    /// Numeric LDLᵀ factorisations of K − σM (all shifts, inertia checkpoints included).
+    pub factorize_s: f64,
+    /// Triangular solves with the factors (the shift-invert operator).
+    pub solve_s: f64,
+    /// M·X products and Gram–Schmidt against the basis and the locked modes.
+    pub orthogonalize_s: f64,
+    /// Dense eigen solves of the projected matrix and the convergence tests.
+    pub rayleigh_ritz_s: f64,
+    /// Ritz vectors, Rayleigh-quotient refinement and the final residuals.
+    pub refine_s: f64,
+    /// The whole solution.
+    pub total_s: f64,
+}
+
+/// What one Lanczos run (one shift) did.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct RunStats {
+    /// The shift as a frequency (Hz; negative shifts as −√|σ|/2π).
+    pub shift_hz: f64,
+    /// Block steps.
+    pub steps: usize,
+    /// Final basis size (columns).
+    pub basis: usize,
+    /// Accepted modes the run was M-orthogonalised against.
+    pub locked: usize,
+    /// Modes this run added.
+    pub new_modes: usize,
+    /// Dense Rayleigh–Ritz solves (convergence tests) made.
+    pub ritz_solves: usize,
+    /// Second Gram–Schmidt passes made (the DGKS test asked for them).
+    pub second_passes: usize,
+    /// Triangular solves (s).
+    pub solve_s: f64,
+    /// Orthogonalisation (s).
+    pub orthogonalize_s: f64,
+    /// Rayleigh–Ritz (s).
+    pub rayleigh_ritz_s: f64,
 }
 
 /// The result: eigenvalues λ = ω² (rad²/s²), M-orthonormal mode shapes, completeness proof.
@@ -250,21 +308,30 @@ pub fn solve(
         }
         _ => {}
     }
-    let analysis = ShiftAnalysis::new(k, m)?;
+    let t_start = Instant::now();
+    let analysis = ShiftAnalysis::with_ordering(k, m, opts.ordering)?;
+    // M is applied on its own pattern: the consistent mass of a vector field is a scalar node
+    // matrix ⊗ I₃, so two thirds of the entries it has on K's pattern are exact zeros.
+    let m_own = drop_exact_zeros(m)?;
+    let analysis_s = t_start.elapsed().as_secs_f64();
     let n = k.nrows();
     let mut slicer = Slicer {
         analysis: &analysis,
         k,
-        m,
+        m: m_own.as_ref(),
         opts,
         found: Vec::new(),
         checkpoints: Vec::new(),
-        below_zero: None,
         stats: EigenStats {
             factor_values: analysis.factor_len(),
+            time: EigenTimes {
+                analysis_s,
+                ..Default::default()
+            },
             ..Default::default()
         },
         run_index: 0,
+        t_start,
     };
     if n == 0 {
         return Ok(slicer.finish(None, 0.0, usize::MAX));
@@ -293,12 +360,32 @@ pub fn solve(
             if count == 0 {
                 return Ok(slicer.finish(None, 0.0, 0));
             }
-            let lambda_ref = 1e-3 * diag_ratio(k, m);
-            slicer.checkpoint_below_zero(-lambda_ref)?;
-            let top = slicer.walk(Goal::Lowest { count })?;
+            slicer.checkpoints.push(Checkpoint {
+                sigma: f64::NEG_INFINITY,
+                nu: 0,
+                used: true,
+            });
+            let top = slicer.bracket_lowest(count, weyl_estimate(k, m, count))?;
+            slicer.walk(Goal::Below { lambda_c: top })?;
+            slicer.check_semi_definite(1e-8 * top.abs())?;
             Ok(slicer.finish(None, lambda_to_hz(top), count))
         }
     }
+}
+
+/// An estimate of the `count`-th eigenvalue (rad²/s²) from Weyl's law for 3D solids,
+/// N(λ) ∝ λ^{3/2}, scaled to the discrete spectrum: λ_N ≈ c · (ΣK_ii/ΣM_ii) · (N/n)^{2/3}.
+/// c = 0.24 was read off the clamped Gmsh Tet10 tubes (N = 10 and 45 both gave 0.24 at 15k
+/// DOFs); the estimate only places the first inertia checkpoint, which
+/// [`Slicer::bracket_lowest`] then corrects from the counts.
+fn weyl_estimate(
+    k: SparseColMatRef<'_, usize, f64>,
+    m: SparseColMatRef<'_, usize, f64>,
+    count: usize,
+) -> f64 {
+    let n = k.nrows().max(1) as f64;
+    let aim = (count as f64 * 1.1 + 2.0).min(n);
+    0.24 * diag_ratio(k, m) * (aim / n).powf(2.0 / 3.0)
 }
 
 /// Σ diag K / Σ diag M: a scale of the upper part of the spectrum (rad²/s²).
@@ -323,8 +410,6 @@ fn diag_ratio(k: SparseColMatRef<'_, usize, f64>, m: SparseColMatRef<'_, usize, 
 enum Goal {
     /// Every eigenvalue below λ_c (a checkpoint made before the walk).
     Below { lambda_c: f64 },
-    /// The `count` lowest eigenvalues, below some checkpoint.
-    Lowest { count: usize },
 }
 
 /// A shift at which the inertia is known: ν(σ) eigenvalues lie below σ.
@@ -351,18 +436,17 @@ struct Slicer<'a> {
     opts: &'a EigenOptions,
     found: Vec<RitzPair>,
     checkpoints: Vec<Checkpoint>,
-    /// The factor below zero, kept for the first run of a lowest-count walk.
-    below_zero: Option<ShiftedFactor<'a>>,
+
     stats: EigenStats,
     run_index: u64,
+    /// When the solution started (for `EigenTimes::total_s`).
+    t_start: Instant,
 }
 
 impl<'a> Slicer<'a> {
     fn say(&self, msg: String) {
         if let Some(p) = &self.opts.progress {
             p(&msg);
-        } else if std::env::var_os("MODALFLEX_DEBUG").is_some() {
-            eprintln!("{msg}");
         }
     }
 
@@ -370,6 +454,7 @@ impl<'a> Slicer<'a> {
         let t0 = Instant::now();
         let f = self.analysis.factor(sigma, self.opts.par)?;
         self.stats.factorizations += 1;
+        self.stats.time.factorize_s += t0.elapsed().as_secs_f64();
         self.say(format!(
             "  LDLT at {:.3} Hz: {} eigenvalues below ({:.2} s)",
             shift_hz(f.sigma),
@@ -399,18 +484,6 @@ impl<'a> Slicer<'a> {
         }
         self.checkpoints.insert(pos, cp);
         Ok((cp.nu, f))
-    }
-
-    fn checkpoint_below_zero(&mut self, sigma: f64) -> Result<(), EigenError> {
-        let (nu, f) = self.checkpoint(sigma)?;
-        if nu != 0 {
-            return Err(EigenError::Indefinite {
-                sigma: f.sigma,
-                negative: nu,
-            });
-        }
-        self.below_zero = Some(f);
-        Ok(())
     }
 
     /// Refuses accepted eigenvalues below −`tol` (rad²/s²): K is then not positive
@@ -460,37 +533,65 @@ impl<'a> Slicer<'a> {
         RunConfig {
             block: b,
             max_basis: (3 * wanted + 8 * b).max(16 * b),
+            wanted,
             tol: self.opts.tol,
             par: self.opts.par,
             seed: self
                 .opts
                 .seed
                 .wrapping_add(self.run_index.wrapping_mul(0x9e37_79b9_7f4a_7c15)),
+            solve_flops: 4.0 * self.analysis.factor_len() as f64,
+            trace: if self.opts.trace_steps {
+                self.opts.progress.clone()
+            } else {
+                None
+            },
         }
+    }
+
+    /// Finds a checkpoint σ with count ≤ ν(σ) ≤ 2·count + 12, starting from the estimate
+    /// `sigma` and correcting by Weyl's law from each count; returns it (the top checkpoint).
+    fn bracket_lowest(&mut self, count: usize, mut sigma: f64) -> Result<f64, EigenError> {
+        let n = self.k.nrows();
+        let aim = (count as f64 * 1.1 + 2.0).min(n as f64);
+        for _ in 0..60 {
+            let (nu, fac) = self.checkpoint(sigma)?;
+            let used_sigma = fac.sigma;
+            drop(fac);
+            if nu >= count && (nu <= 2 * count + 12 || nu == n) {
+                return Ok(used_sigma);
+            }
+            if nu > count {
+                // Too far up: drop this checkpoint (the walk completes every interval up to
+                // the top one) and come down.
+                self.checkpoints.retain(|c| c.sigma != used_sigma);
+            }
+            let ratio = (aim / (nu.max(1) as f64)).powf(2.0 / 3.0).clamp(0.25, 4.0);
+            sigma = if sigma > 0.0 {
+                sigma * ratio
+            } else {
+                sigma.abs().max(f64::MIN_POSITIVE) * 4.0
+            };
+        }
+        Err(EigenError::Incomplete {
+            found: 0,
+            expected: count,
+            below_hz: lambda_to_hz(sigma),
+        })
     }
 
     /// Walks up the spectrum until the goal is established; returns the highest shift
     /// below which every eigenvalue is known.
     fn walk(&mut self, goal: Goal) -> Result<f64, EigenError> {
         let s = self.opts.slice_modes;
-        let limit = match goal {
-            Goal::Below { lambda_c } => lambda_c,
-            Goal::Lowest { .. } => f64::INFINITY,
-        };
+        let Goal::Below { lambda_c: limit } = goal;
         for _ in 0..10_000 {
             let Some(i) = self.first_incomplete()? else {
                 let top = *self
                     .checkpoints
                     .last()
                     .expect("the walk starts from a checkpoint at or below zero");
-                match goal {
-                    Goal::Below { .. } => return Ok(top.sigma),
-                    Goal::Lowest { count } if top.nu >= count => return Ok(top.sigma),
-                    Goal::Lowest { count } => {
-                        self.extend(top, count)?;
-                        continue;
-                    }
-                }
+                return Ok(top.sigma);
             };
             let (lo, hi) = (self.checkpoints[i - 1], self.checkpoints[i]);
             let missing = hi.nu - self.found_below(hi.sigma);
@@ -516,7 +617,7 @@ impl<'a> Slicer<'a> {
             let sigma = interpolate(a, n_a, hi.sigma, hi.nu, target, lo.sigma);
             let (nu, fac) = self.checkpoint(sigma)?;
             let lower_missing = nu - self.found_below(fac.sigma);
-            if lower_missing > 2 * s {
+            if 2 * lower_missing > 3 * s {
                 continue; // too many below the new shift: split again first
             }
             let (upper_missing, upper_limit) = {
@@ -555,53 +656,6 @@ impl<'a> Slicer<'a> {
         })
     }
 
-    /// Lowest-count mode with every interval complete but too few modes: run at the top
-    /// checkpoint if unused, otherwise add a checkpoint further up (Weyl's law N ∝ λ^{3/2}).
-    fn extend(&mut self, top: Checkpoint, count: usize) -> Result<(), EigenError> {
-        let s = self.opts.slice_modes;
-        if !top.used {
-            let fac = match self.below_zero.take() {
-                Some(f) if f.sigma == top.sigma => f,
-                _ => self.factor(top.sigma)?,
-            };
-            let want = (count - top.nu + 1).min(s).max(1);
-            self.run_at(
-                &fac,
-                LowerGoal {
-                    lower: top.sigma,
-                    count: 0,
-                },
-                UpperGoal::AtLeast(want),
-                want,
-                f64::INFINITY,
-            )?;
-            if let Some(c) = self.checkpoints.iter_mut().find(|c| c.sigma == top.sigma) {
-                c.used = true;
-            }
-            return Ok(());
-        }
-        let n_found = self.found.len();
-        let u = self
-            .found
-            .iter()
-            .map(|p| p.lambda)
-            .fold(top.sigma, f64::max);
-        let goal_n = (count + 2 + count / 20).min(n_found + s);
-        let sigma = if u > 0.0 && n_found > 0 {
-            u * ((goal_n as f64 + 0.5) / n_found as f64).powf(2.0 / 3.0)
-        } else {
-            2.0 * top.sigma.abs().max(f64::MIN_POSITIVE)
-        };
-        let sigma = sigma.max(u + 1e-6 * u.abs()).max(top.sigma.abs() * 1e-3);
-        let (nu, _) = self.checkpoint(sigma)?;
-        if nu == top.nu && nu == self.found_below(sigma) && nu < count {
-            // Nothing new in (top, σ]: the next checkpoint doubles the reach.
-            let sigma2 = 2.0 * sigma;
-            self.checkpoint(sigma2)?;
-        }
-        Ok(())
-    }
-
     /// One Lanczos run at the factor's shift, locked against all accepted modes; accepts
     /// every converged pair above the lower bound and below `limit`.
     fn run_at(
@@ -615,31 +669,31 @@ impl<'a> Slicer<'a> {
         let cfg = self.config(wanted);
         let n = self.k.nrows();
         // Lock the accepted modes above the lower bound (so none is found twice) and those in a
-        // band below it as wide as (bound, σ]: they would otherwise converge again and waste
-        // basis. Modes further down have |θ| below half that of any wanted one; they are not
-        // locked (the deflation cost grows with the count) and any copy of them that converges
-        // falls below the bound, where nothing is accepted.
+        // band below it a quarter as wide as (bound, σ]: they would converge again first and
+        // waste basis. Modes further down have |θ| below 0.8 of any wanted one; they are not
+        // locked (the deflation is about half the orthogonalisation work per locked vector
+        // per step: a band as wide as (bound, σ] cost ~15 % more time on the 6k-DOF soft
+        // tube) and any copy of them that converges falls below the bound, where nothing is
+        // accepted.
         let sigma = fac.sigma;
-        let band = (sigma - lower.lower).max(0.25 * sigma.abs());
+        let band = 0.25 * (sigma - lower.lower).max(0.25 * sigma.abs());
         let lock: Vec<usize> = (0..self.found.len())
             .filter(|&j| self.found[j].lambda > lower.lower - band)
             .collect();
         let nl = lock.len();
         let x = Mat::<f64>::from_fn(n, nl, |i, j| self.found[lock[j]].vector[i]);
-        let mx = sparse_times(self.m, x.as_ref(), self.opts.par);
-        let locked = (nl > 0).then(|| Locked {
-            x: x.as_ref(),
-            mx: mx.as_ref(),
-        });
+        let locked = (nl > 0).then(|| x.as_ref());
         let t0 = Instant::now();
         let res = lanczos::run(fac, self.m, locked, lower, upper, cfg)?;
         let before = self.found.len();
+        let t_refine = Instant::now();
         let pairs: Vec<RitzPair> = res
             .pairs
             .into_iter()
             .filter(|p| p.lambda > lower.lower && p.lambda < limit)
             .collect();
         let (pairs, worst) = self.rayleigh_refine(pairs);
+        self.stats.time.refine_s += t_refine.elapsed().as_secs_f64();
         if worst > 0.0 {
             self.say(format!(
                 "  Rayleigh quotients moved the Ritz values by up to {worst:.1e} (relative)"
@@ -654,6 +708,21 @@ impl<'a> Slicer<'a> {
         self.stats.shifts_hz.push(shift_hz(fac.sigma));
         self.stats.lanczos_steps += res.steps;
         self.stats.max_basis = self.stats.max_basis.max(res.basis);
+        self.stats.time.solve_s += res.solve_s;
+        self.stats.time.orthogonalize_s += res.orthogonalize_s;
+        self.stats.time.rayleigh_ritz_s += res.rayleigh_ritz_s;
+        self.stats.runs.push(RunStats {
+            shift_hz: shift_hz(fac.sigma),
+            steps: res.steps,
+            basis: res.basis,
+            locked: nl,
+            new_modes: self.found.len() - before,
+            ritz_solves: res.ritz_solves,
+            second_passes: res.second_passes,
+            solve_s: res.solve_s,
+            orthogonalize_s: res.orthogonalize_s,
+            rayleigh_ritz_s: res.rayleigh_ritz_s,
+        });
         self.say(format!(
             "  Lanczos at {:.3} Hz: {} steps, basis {}, {nl} locked, {} new modes ({} in all){} ({:.2} s)",
             shift_hz(fac.sigma),
@@ -718,9 +787,12 @@ impl<'a> Slicer<'a> {
         let kk = self.found.len();
         let shapes = Mat::<f64>::from_fn(n, kk, |i, j| self.found[j].vector[i]);
         let eigenvalues: Vec<f64> = self.found.iter().map(|p| p.lambda).collect();
+        let t_res = Instant::now();
         let res = residuals(self.k, self.m, &shapes, &eigenvalues, self.opts.par);
         self.stats.max_relative_residual = res.relative;
         self.stats.max_backward_error = res.backward;
+        self.stats.time.refine_s += t_res.elapsed().as_secs_f64();
+        self.stats.time.total_s = self.t_start.elapsed().as_secs_f64();
         Modes {
             eigenvalues,
             shapes,
@@ -747,12 +819,32 @@ fn interpolate(a: f64, n_a: usize, b: f64, n_b: usize, target: usize, floor: f64
     sigma.clamp(lo + 0.02 * width, b - 0.02 * width)
 }
 
+/// A copy of A without its stored exact zeros (same values, smaller pattern).
+fn drop_exact_zeros(
+    a: SparseColMatRef<'_, usize, f64>,
+) -> Result<SparseColMat<usize, f64>, EigenError> {
+    let mut col_ptr = Vec::with_capacity(a.ncols() + 1);
+    col_ptr.push(0usize);
+    let mut row_idx = Vec::new();
+    let mut val = Vec::new();
+    for j in 0..a.ncols() {
+        for (i, &v) in a.row_idx_of_col(j).zip(a.val_of_col(j)) {
+            if v != 0.0 {
+                row_idx.push(i);
+                val.push(v);
+            }
+        }
+        col_ptr.push(row_idx.len());
+    }
+    let sym =
+        SymbolicSparseColMat::new_unsorted_checked(a.nrows(), a.ncols(), col_ptr, None, row_idx);
+    Ok(SparseColMat::new(sym, val))
+}
+
 /// A·X for a sparse A and a dense block X (an empty X gives an empty product).
 fn sparse_times(a: SparseColMatRef<'_, usize, f64>, x: MatRef<'_, f64>, par: Par) -> Mat<f64> {
     let mut ax = Mat::<f64>::zeros(a.nrows(), x.ncols());
-    if x.ncols() > 0 {
-        sparse_dense_matmul(ax.as_mut(), Accum::Replace, a, x, 1.0, par);
-    }
+    sym_times(a, x, ax.as_mut(), par);
     ax
 }
 

@@ -13,10 +13,12 @@ pub mod frf;
 pub mod interface;
 pub(crate) mod lanczos;
 pub mod mfb;
+pub mod ordering;
 pub mod participation;
 pub mod reduced;
 pub mod shift;
 pub mod truncation;
+mod spmm;
 
 pub use craig_bampton::{CbError, CbOptions};
 pub use damping::Damping;

@@ -8,6 +8,7 @@ use clap::Args;
 use modalflex::fe::{AssemblyPlan, DofMap, Material, element::mesh_volume, write_matrix_market};
 use modalflex::mesh::{TetMesh, gmsh, vtk};
 use modalflex::modal::eigen::{self, EigenOptions, ModeSelection, Modes};
+use modalflex::modal::ordering::FillOrdering;
 use modalflex::modal::participation;
 use serde_json::json;
 use std::io::Write;
@@ -66,6 +67,10 @@ pub struct ModesArgs {
     /// Lanczos convergence tolerance on the relative Ritz residual.
     #[arg(long, default_value_t = EigenOptions::default().tol)]
     pub tol: f64,
+    /// Fill-reducing ordering of the sparse LDLT factorisations: `nd` (METIS nested
+    /// dissection of the node graph) or `amd` (faer's minimum degree on the DOF graph).
+    #[arg(long, default_value = "nd", value_parser = ["nd", "amd"])]
+    pub ordering: String,
     /// Do not print the table of modes (the summary line is still printed).
     #[arg(long)]
     pub quiet: bool,
@@ -155,6 +160,11 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
         block_size: a.block_size,
         slice_modes: a.slice_modes,
         tol: a.tol,
+        ordering: if a.ordering == "amd" {
+            FillOrdering::Amd
+        } else {
+            FillOrdering::NestedDissection
+        },
         progress: Some(Arc::new(|msg: &str| eprintln!("{msg}"))),
         ..Default::default()
     };
@@ -162,6 +172,17 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
     let modes = eigen::solve(k.as_ref(), m.as_ref(), selection, &opts)
         .with_context(|| format!("modal analysis of {}", a.mesh.display()))?;
     let t_eigen = t2.elapsed().as_secs_f64();
+    let tm = &modes.stats.time;
+    progress(&format!(
+        "eigen time split (s): analysis {:.3}, factorisations {:.3}, solves {:.3}, orthogonalisation {:.3}, Rayleigh-Ritz {:.3}, refinement and residuals {:.3}; total {:.3}",
+        tm.analysis_s,
+        tm.factorize_s,
+        tm.solve_s,
+        tm.orthogonalize_s,
+        tm.rayleigh_ritz_s,
+        tm.refine_s,
+        tm.total_s
+    ));
     let freqs = modes.frequencies_hz();
     // Effective masses and inertias for rigid base motions: how much of what moves with the
     // clamped sets these modes carry (the measure of what the truncation keeps).
