@@ -9,11 +9,19 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn modalflex(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_modalflex")).args(args).output().expect("run modalflex")
+    Command::new(env!("CARGO_BIN_EXE_modalflex"))
+        .args(args)
+        .output()
+        .expect("run modalflex")
 }
 
 fn ok(o: &Output) {
-    assert!(o.status.success(), "failed: {}\n{}", String::from_utf8_lossy(&o.stderr), String::from_utf8_lossy(&o.stdout));
+    assert!(
+        o.status.success(),
+        "failed: {}\n{}",
+        String::from_utf8_lossy(&o.stderr),
+        String::from_utf8_lossy(&o.stdout)
+    );
 }
 
 fn fails(o: &Output, needle: &str) {
@@ -23,7 +31,14 @@ fn fails(o: &Output, needle: &str) {
 }
 
 fn small_tube(dir: &Path) -> PathBuf {
-    let mesh = tube(&TubeSpec { outer_diameter: 0.018, inner_diameter: 0.008, length: 0.025, size: 0.005, order: ElementOrder::Tet10 }).unwrap();
+    let mesh = tube(&TubeSpec {
+        outer_diameter: 0.018,
+        inner_diameter: 0.008,
+        length: 0.025,
+        size: 0.005,
+        order: ElementOrder::Tet10,
+    })
+    .unwrap();
     let p = dir.join("tube.msh");
     gmsh::write_msh41(&mesh, &p).unwrap();
     p
@@ -44,17 +59,52 @@ fn reduce_json_inspect_vtu_and_the_clamp() {
     let json = dir.path().join("b.json");
     let vtu = dir.path().join("b.vtu");
     let o = modalflex(&[
-        "reduce", m, "--youngs", "1e6", "--poisson", "0.45", "--density", "1050", "--interface", "bone=bore:rigid", "--patch", DUMMY,
-        "--interface", "dummy=dummy:distributed", "--max-freq", "1500", "--damping", "0.03", "-o", body.to_str().unwrap(), "--json",
-        json.to_str().unwrap(), "--vtu", vtu.to_str().unwrap(),
+        "reduce",
+        m,
+        "--youngs",
+        "1e6",
+        "--poisson",
+        "0.45",
+        "--density",
+        "1050",
+        "--interface",
+        "bone=bore:rigid",
+        "--patch",
+        DUMMY,
+        "--interface",
+        "dummy=dummy:distributed",
+        "--max-freq",
+        "1500",
+        "--damping",
+        "0.03",
+        "-o",
+        body.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+        "--vtu",
+        vtu.to_str().unwrap(),
     ]);
     ok(&o);
     let j = read_json(&json);
-    for key in ["interfaces", "fixed_interface_frequencies_hz", "orthonormal_frequencies_hz", "modes_kept", "reduced_dofs", "sturm_count", "mass_kg", "center_of_mass_m", "inertia_kg_m2", "timing_s"] {
+    for key in [
+        "interfaces",
+        "fixed_interface_frequencies_hz",
+        "orthonormal_frequencies_hz",
+        "modes_kept",
+        "reduced_dofs",
+        "sturm_count",
+        "mass_kg",
+        "center_of_mass_m",
+        "inertia_kg_m2",
+        "timing_s",
+    ] {
         assert!(j.get(key).is_some(), "JSON lacks {key}");
     }
     for key in ["read", "assemble", "constraint_modes", "eigen", "total"] {
-        assert!(j["timing_s"][key].as_f64().unwrap() >= 0.0, "timing_s.{key}");
+        assert!(
+            j["timing_s"][key].as_f64().unwrap() >= 0.0,
+            "timing_s.{key}"
+        );
     }
     let itf = &j["interfaces"][1];
     assert_eq!(itf["name"], "dummy");
@@ -63,29 +113,73 @@ fn reduce_json_inspect_vtu_and_the_clamp() {
     assert_eq!(itf["position"].as_array().unwrap().len(), 3);
     let n = j["modes_kept"].as_u64().unwrap() as usize;
     assert_eq!(j["reduced_dofs"].as_u64().unwrap() as usize, 12 + n);
-    assert_eq!(j["orthonormal_frequencies_hz"].as_array().unwrap().len(), 12 + n);
+    assert_eq!(
+        j["orthonormal_frequencies_hz"].as_array().unwrap().len(),
+        12 + n
+    );
     assert_eq!(j["sturm_count"].as_u64().unwrap() as usize, n);
     assert!((j["modal_damping_ratios"][7].as_f64().unwrap() - 0.03).abs() < 1e-15);
     assert!(std::fs::metadata(&vtu).unwrap().len() > 1000);
     let vt = std::fs::read_to_string(&vtu).unwrap();
-    assert!(vt.contains("constraint dummy rz") && vt.contains("fixed-interface mode 1 (") && vt.contains("orthonormal mode 7 ("));
+    assert!(
+        vt.contains("constraint dummy rz")
+            && vt.contains("fixed-interface mode 1 (")
+            && vt.contains("orthonormal mode 7 (")
+    );
     // inspect --json: the same keys and values.
     let o = modalflex(&["inspect", body.to_str().unwrap(), "--json"]);
     ok(&o);
     let i: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    for key in ["interfaces", "fixed_interface_frequencies_hz", "orthonormal_frequencies_hz", "modes_kept", "reduced_dofs", "sturm_count", "mass_kg", "center_of_mass_m", "inertia_kg_m2"] {
+    for key in [
+        "interfaces",
+        "fixed_interface_frequencies_hz",
+        "orthonormal_frequencies_hz",
+        "modes_kept",
+        "reduced_dofs",
+        "sturm_count",
+        "mass_kg",
+        "center_of_mass_m",
+        "inertia_kg_m2",
+    ] {
         assert_eq!(i[key], j[key], "inspect {key}");
     }
-    let o = modalflex(&["vtu", body.to_str().unwrap(), "-o", dir.path().join("again.vtu").to_str().unwrap()]);
+    let o = modalflex(&[
+        "vtu",
+        body.to_str().unwrap(),
+        "-o",
+        dir.path().join("again.vtu").to_str().unwrap(),
+    ]);
     ok(&o);
 
     // Bone alone = `modes --fix bore` (1e-8).
     let bone = dir.path().join("bone.mfb");
     let bj = dir.path().join("bone.json");
-    ok(&modalflex(&["reduce", m, "--interface", "bone=bore", "-o", bone.to_str().unwrap(), "--json", bj.to_str().unwrap()]));
+    ok(&modalflex(&[
+        "reduce",
+        m,
+        "--interface",
+        "bone=bore",
+        "-o",
+        bone.to_str().unwrap(),
+        "--json",
+        bj.to_str().unwrap(),
+    ]));
     let mj = dir.path().join("modes.json");
-    ok(&modalflex(&["modes", m, "--fix", "bore", "--max-freq", "1500", "--json", mj.to_str().unwrap(), "--quiet"]));
-    let a = read_json(&bj)["fixed_interface_frequencies_hz"].as_array().unwrap().clone();
+    ok(&modalflex(&[
+        "modes",
+        m,
+        "--fix",
+        "bore",
+        "--max-freq",
+        "1500",
+        "--json",
+        mj.to_str().unwrap(),
+        "--quiet",
+    ]));
+    let a = read_json(&bj)["fixed_interface_frequencies_hz"]
+        .as_array()
+        .unwrap()
+        .clone();
     let b = read_json(&mj)["frequencies_hz"].as_array().unwrap().clone();
     assert_eq!(a.len(), b.len());
     assert!(!a.is_empty());
@@ -101,12 +195,35 @@ fn matrices_route_gives_the_same_body() {
     let mesh = small_tube(dir.path());
     let m = mesh.to_str().unwrap();
     let bundle = dir.path().join("bundle");
-    ok(&modalflex(&["modes", m, "--count", "8", "--export-matrices", bundle.to_str().unwrap(), "--quiet"]));
-    for f in ["K.mtx", "M.mtx", "nodes.csv", "sets/bore.txt", "sets/outer.txt"] {
+    ok(&modalflex(&[
+        "modes",
+        m,
+        "--count",
+        "8",
+        "--export-matrices",
+        bundle.to_str().unwrap(),
+        "--quiet",
+    ]));
+    for f in [
+        "K.mtx",
+        "M.mtx",
+        "nodes.csv",
+        "sets/bore.txt",
+        "sets/outer.txt",
+    ] {
         assert!(bundle.join(f).exists(), "bundle lacks {f}");
     }
     let (b1, b2) = (dir.path().join("mesh.mfb"), dir.path().join("mats.mfb"));
-    let flags = ["--interface", "bone=bore:rigid", "--patch", DUMMY, "--interface", "dummy=dummy:rigid", "--max-freq", "1500"];
+    let flags = [
+        "--interface",
+        "bone=bore:rigid",
+        "--patch",
+        DUMMY,
+        "--interface",
+        "dummy=dummy:rigid",
+        "--max-freq",
+        "1500",
+    ];
     let mut a1 = vec!["reduce", m];
     a1.extend(flags);
     a1.extend(["-o", b1.to_str().unwrap()]);
@@ -119,10 +236,17 @@ fn matrices_route_gives_the_same_body() {
     let y = mfb::read(&b2, &ReadOptions::default()).unwrap();
     assert_eq!(x.interfaces(), y.interfaces());
     assert_eq!(x.n_modes(), y.n_modes());
-    for (a, b) in x.fixed_interface_eigenvalues().iter().zip(y.fixed_interface_eigenvalues()) {
+    for (a, b) in x
+        .fixed_interface_eigenvalues()
+        .iter()
+        .zip(y.fixed_interface_eigenvalues())
+    {
         assert!((a - b).abs() <= 1e-10 * b);
     }
-    for (a, b) in x.orthonormal_eigenvalues()[6..].iter().zip(&y.orthonormal_eigenvalues()[6..]) {
+    for (a, b) in x.orthonormal_eigenvalues()[6..]
+        .iter()
+        .zip(&y.orthonormal_eigenvalues()[6..])
+    {
         assert!((a - b).abs() <= 1e-9 * b);
     }
     let nb = x.n_boundary();
@@ -141,7 +265,15 @@ fn matrices_route_gives_the_same_body() {
     assert!(y.material().is_none() && y.mesh().is_none());
     // A broken bundle: a named file and line.
     std::fs::write(bundle.join("nodes.csv"), "x,y,z\n0,0,zero\n").unwrap();
-    let o = modalflex(&["reduce", "--matrices", bundle.to_str().unwrap(), "--interface", "bone=bore", "-o", dir.path().join("x.mfb").to_str().unwrap()]);
+    let o = modalflex(&[
+        "reduce",
+        "--matrices",
+        bundle.to_str().unwrap(),
+        "--interface",
+        "bone=bore",
+        "-o",
+        dir.path().join("x.mfb").to_str().unwrap(),
+    ]);
     fails(&o, "nodes.csv:2");
     assert!(!dir.path().join("x.mfb").exists());
 }
@@ -152,31 +284,102 @@ fn frf_and_bad_input() {
     let mesh = small_tube(dir.path());
     let m = mesh.to_str().unwrap();
     let body = dir.path().join("b.mfb");
-    ok(&modalflex(&["reduce", m, "--interface", "bone=bore", "--patch", DUMMY, "--interface", "dummy=dummy", "-o", body.to_str().unwrap()]));
+    ok(&modalflex(&[
+        "reduce",
+        m,
+        "--interface",
+        "bone=bore",
+        "--patch",
+        DUMMY,
+        "--interface",
+        "dummy=dummy",
+        "-o",
+        body.to_str().unwrap(),
+    ]));
     let b = body.to_str().unwrap();
     let csv = dir.path().join("frf.csv");
     let c = csv.to_str().unwrap();
-    let o = modalflex(&["frf", b, "--fix", "bone", "--drive", "dummy:x", "--response", "dummy:rz", "--freq", "10:500:70", "-o", c]);
+    let o = modalflex(&[
+        "frf",
+        b,
+        "--fix",
+        "bone",
+        "--drive",
+        "dummy:x",
+        "--response",
+        "dummy:rz",
+        "--freq",
+        "10:500:70",
+        "-o",
+        c,
+    ]);
     ok(&o);
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
-    assert_eq!(lines.next().unwrap(), "freq_hz,re,im,dummy_rz_re,dummy_rz_im");
+    assert_eq!(
+        lines.next().unwrap(),
+        "freq_hz,re,im,dummy_rz_re,dummy_rz_im"
+    );
     assert_eq!(lines.count(), 8);
     // --full with modal-ratio damping: refused; with --loss-factor: within 1 % of the body.
     let full = dir.path().join("full.csv");
-    let o = modalflex(&["frf", b, "--fix", "bone", "--drive", "dummy:x", "--freq", "10:500:70", "--full", "-o", full.to_str().unwrap()]);
+    let o = modalflex(&[
+        "frf",
+        b,
+        "--fix",
+        "bone",
+        "--drive",
+        "dummy:x",
+        "--freq",
+        "10:500:70",
+        "--full",
+        "-o",
+        full.to_str().unwrap(),
+    ]);
     fails(&o, "no full-model counterpart");
     assert!(!full.exists());
-    let o = modalflex(&["frf", b, "--fix", "bone", "--drive", "dummy:x", "--freq", "10:500:70", "--loss-factor", "0.1", "--full", "-o", full.to_str().unwrap()]);
+    let o = modalflex(&[
+        "frf",
+        b,
+        "--fix",
+        "bone",
+        "--drive",
+        "dummy:x",
+        "--freq",
+        "10:500:70",
+        "--loss-factor",
+        "0.1",
+        "--full",
+        "-o",
+        full.to_str().unwrap(),
+    ]);
     ok(&o);
     assert!(String::from_utf8_lossy(&o.stderr).contains("reduced body vs full model"));
     let red = dir.path().join("red.csv");
-    ok(&modalflex(&["frf", b, "--fix", "bone", "--drive", "dummy:x", "--freq", "10:500:70", "--loss-factor", "0.1", "-o", red.to_str().unwrap()]));
+    ok(&modalflex(&[
+        "frf",
+        b,
+        "--fix",
+        "bone",
+        "--drive",
+        "dummy:x",
+        "--freq",
+        "10:500:70",
+        "--loss-factor",
+        "0.1",
+        "-o",
+        red.to_str().unwrap(),
+    ]));
     let parse = |p: &Path| -> Vec<(f64, f64)> {
-        std::fs::read_to_string(p).unwrap().lines().skip(1).map(|l| {
-            let v: Vec<f64> = l.split(',').map(|t| t.parse().unwrap()).collect();
-            (v[1], v[2])
-        }).collect()
+        std::fs::read_to_string(p)
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| {
+                let v: Vec<f64> = l.split(',').map(|t| t.parse().unwrap()).collect();
+                (v[1], v[2])
+            })
+            .collect()
     };
     for ((a, b), (c, d)) in parse(&full).iter().zip(parse(&red)) {
         let e = ((a - c).powi(2) + (b - d).powi(2)).sqrt() / (a * a + b * b).sqrt();
@@ -185,18 +388,85 @@ fn frf_and_bad_input() {
     // Bad input: named errors, nothing written.
     let out = dir.path().join("never.csv");
     let o2 = out.to_str().unwrap();
-    fails(&modalflex(&["frf", b, "--drive", "dummy:q", "--freq", "10:20:5", "-o", o2]), "unknown direction `q`");
-    fails(&modalflex(&["frf", b, "--drive", "hand:x", "--freq", "10:20:5", "-o", o2]), "no interface `hand`");
-    fails(&modalflex(&["frf", b, "--fix", "dummy", "--drive", "dummy:x", "--freq", "10:20:5", "-o", o2]), "held");
-    fails(&modalflex(&["frf", b, "--drive", "dummy:x", "--freq", "20:10:5", "-o", o2]), "--freq");
+    fails(
+        &modalflex(&[
+            "frf", b, "--drive", "dummy:q", "--freq", "10:20:5", "-o", o2,
+        ]),
+        "unknown direction `q`",
+    );
+    fails(
+        &modalflex(&["frf", b, "--drive", "hand:x", "--freq", "10:20:5", "-o", o2]),
+        "no interface `hand`",
+    );
+    fails(
+        &modalflex(&[
+            "frf", b, "--fix", "dummy", "--drive", "dummy:x", "--freq", "10:20:5", "-o", o2,
+        ]),
+        "held",
+    );
+    fails(
+        &modalflex(&[
+            "frf", b, "--drive", "dummy:x", "--freq", "20:10:5", "-o", o2,
+        ]),
+        "--freq",
+    );
     assert!(!out.exists());
     let nb = dir.path().join("never.mfb");
     let n = nb.to_str().unwrap();
-    fails(&modalflex(&["reduce", m, "--interface", "p=p", "--patch", "p=sector:100,120,0.5,0.6", "-o", n]), "sector:100,120,0.5,0.6");
-    fails(&modalflex(&["reduce", m, "--interface", "bone=nope", "-o", n]), "unknown node set `nope`");
-    fails(&modalflex(&["reduce", m, "--interface", "a=bore", "--interface", "b=bore", "-o", n]), "share node");
-    fails(&modalflex(&["reduce", m, "--interface", "bone=bore", "--damping", "-1", "-o", n]), "ratio");
-    fails(&modalflex(&["reduce", m, "--interface", "bone=bore", "-o", "/no/such/dir/x.mfb"]), "does not exist");
+    fails(
+        &modalflex(&[
+            "reduce",
+            m,
+            "--interface",
+            "p=p",
+            "--patch",
+            "p=sector:100,120,0.5,0.6",
+            "-o",
+            n,
+        ]),
+        "sector:100,120,0.5,0.6",
+    );
+    fails(
+        &modalflex(&["reduce", m, "--interface", "bone=nope", "-o", n]),
+        "unknown node set `nope`",
+    );
+    fails(
+        &modalflex(&[
+            "reduce",
+            m,
+            "--interface",
+            "a=bore",
+            "--interface",
+            "b=bore",
+            "-o",
+            n,
+        ]),
+        "share node",
+    );
+    fails(
+        &modalflex(&[
+            "reduce",
+            m,
+            "--interface",
+            "bone=bore",
+            "--damping",
+            "-1",
+            "-o",
+            n,
+        ]),
+        "ratio",
+    );
+    fails(
+        &modalflex(&[
+            "reduce",
+            m,
+            "--interface",
+            "bone=bore",
+            "-o",
+            "/no/such/dir/x.mfb",
+        ]),
+        "does not exist",
+    );
     assert!(!nb.exists());
     std::fs::write(&nb, b"\x89MFB\r\n\x1a\n\x01\0\0\0\0\0\0\0{").unwrap();
     fails(&modalflex(&["inspect", n]), "corrupt header");
@@ -208,23 +478,61 @@ fn truncation_study_table_and_plot() {
     let mesh = small_tube(dir.path());
     let out = dir.path().join("study");
     let o = modalflex(&[
-        "truncation", mesh.to_str().unwrap(), "--interface", "bone=bore", "--patch", DUMMY, "--interface", "dummy=dummy", "--cutoffs",
-        "700,1500,3000", "--freq", "10:500:70", "--fix", "bone", "-o", out.to_str().unwrap(),
+        "truncation",
+        mesh.to_str().unwrap(),
+        "--interface",
+        "bone=bore",
+        "--patch",
+        DUMMY,
+        "--interface",
+        "dummy=dummy",
+        "--cutoffs",
+        "700,1500,3000",
+        "--freq",
+        "10:500:70",
+        "--fix",
+        "bone",
+        "-o",
+        out.to_str().unwrap(),
     ]);
     ok(&o);
     let csv = std::fs::read_to_string(out.join("truncation.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(lines.next().unwrap(), "cutoff_hz,modes_kept,reduced_dofs,reduction_s,max_rel_error,rms_rel_error,max_freq_rel_error");
-    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|t| t.parse().unwrap()).collect()).collect();
+    assert_eq!(
+        lines.next().unwrap(),
+        "cutoff_hz,modes_kept,reduced_dofs,reduction_s,max_rel_error,rms_rel_error,max_freq_rel_error"
+    );
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|t| t.parse().unwrap()).collect())
+        .collect();
     assert_eq!(rows.len(), 3);
     for w in rows.windows(2) {
         assert!(w[1][1] > w[0][1], "modes grow with the cutoff");
-        assert!(w[1][4] < w[0][4], "FRF error falls with the cutoff: {rows:?}");
+        assert!(
+            w[1][4] < w[0][4],
+            "FRF error falls with the cutoff: {rows:?}"
+        );
     }
     assert!(rows[1][4] < 1e-2, "1500 Hz: {}", rows[1][4]);
-    assert!(std::fs::read_to_string(out.join("truncation.svg")).unwrap().contains("<svg"));
+    assert!(
+        std::fs::read_to_string(out.join("truncation.svg"))
+            .unwrap()
+            .contains("<svg")
+    );
     let j = read_json(&out.join("truncation.json"));
     assert_eq!(j["damping"]["model"], "loss_factor");
     assert!(j["definitions"]["max_rel_error"].is_string());
-    fails(&modalflex(&["truncation", mesh.to_str().unwrap(), "--interface", "bone=bore", "--damping", "0.05", "-o", out.to_str().unwrap()]), "no full-model counterpart");
+    fails(
+        &modalflex(&[
+            "truncation",
+            mesh.to_str().unwrap(),
+            "--interface",
+            "bone=bore",
+            "--damping",
+            "0.05",
+            "-o",
+            out.to_str().unwrap(),
+        ]),
+        "no full-model counterpart",
+    );
 }

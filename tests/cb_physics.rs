@@ -33,7 +33,10 @@ fn small_tube() -> TetMesh {
 }
 
 fn itfs(names: &[&str]) -> Vec<InterfaceSpec> {
-    names.iter().map(|t| InterfaceSpec::parse(t).unwrap()).collect()
+    names
+        .iter()
+        .map(|t| InterfaceSpec::parse(t).unwrap())
+        .collect()
 }
 
 fn patches() -> Vec<(String, String)> {
@@ -47,7 +50,13 @@ fn opts(max_hz: f64) -> ReduceOptions {
     }
 }
 
-fn full_km(mesh: &TetMesh, mat: &Material) -> (faer::sparse::SparseColMat<usize, f64>, faer::sparse::SparseColMat<usize, f64>) {
+fn full_km(
+    mesh: &TetMesh,
+    mat: &Material,
+) -> (
+    faer::sparse::SparseColMat<usize, f64>,
+    faer::sparse::SparseColMat<usize, f64>,
+) {
     AssemblyPlan::new(mesh, &DofMap::all_free(mesh.n_nodes()))
         .unwrap()
         .assemble(mat)
@@ -60,17 +69,33 @@ fn bone_interface_alone_is_the_clamped_bore() {
     let mat = Material::new(1e6, 0.45, 1050.0).unwrap();
     let body = reduce_mesh(&mesh, &mat, &[], &itfs(&["bone=bore:rigid"]), &opts(1500.0)).unwrap();
     let dm = DofMap::fixing_sets(&mesh, &["bore"]).unwrap();
-    let (k, m) = AssemblyPlan::new(&mesh, &dm).unwrap().assemble(&mat).unwrap();
-    let modes = eigen::solve(k.as_ref(), m.as_ref(), ModeSelection::BelowFrequency { max_hz: 1500.0 }, &EigenOptions::default()).unwrap();
+    let (k, m) = AssemblyPlan::new(&mesh, &dm)
+        .unwrap()
+        .assemble(&mat)
+        .unwrap();
+    let modes = eigen::solve(
+        k.as_ref(),
+        m.as_ref(),
+        ModeSelection::BelowFrequency { max_hz: 1500.0 },
+        &EigenOptions::default(),
+    )
+    .unwrap();
     assert!(modes.len() >= 4, "{} clamped modes", modes.len());
     assert_eq!(body.n_modes(), modes.len());
     assert_eq!(body.sturm_count(), modes.sturm_count);
-    for (a, b) in body.fixed_interface_frequencies_hz().iter().zip(modes.frequencies_hz()) {
+    for (a, b) in body
+        .fixed_interface_frequencies_hz()
+        .iter()
+        .zip(modes.frequencies_hz())
+    {
         assert!((a - b).abs() <= 1e-8 * b, "{a} vs {b} Hz");
     }
     // The bore master sits on the axis.
     let p = body.interfaces()[0].position;
-    assert!(p[0].abs() < 1e-12 && p[1].abs() < 1e-12 && (p[2] - LEN / 2.0).abs() < 1e-12, "{p:?}");
+    assert!(
+        p[0].abs() < 1e-12 && p[1].abs() < 1e-12 && (p[2] - LEN / 2.0).abs() < 1e-12,
+        "{p:?}"
+    );
 }
 
 /// H_r vs H_f at 0 Hz, undamped: the static interface flexibilities (1e-9 rel).
@@ -78,7 +103,14 @@ fn bone_interface_alone_is_the_clamped_bore() {
 fn statics_are_exact() {
     let mesh = small_tube();
     let mat = Material::new(1e6, 0.45, 1050.0).unwrap();
-    let body = reduce_mesh(&mesh, &mat, &patches(), &itfs(&["bone=bore:rigid", "dummy=dummy:distributed"]), &opts(800.0)).unwrap();
+    let body = reduce_mesh(
+        &mesh,
+        &mat,
+        &patches(),
+        &itfs(&["bone=bore:rigid", "dummy=dummy:distributed"]),
+        &opts(800.0),
+    )
+    .unwrap();
     let (k, m) = full_km(&mesh, &mat);
     let full = FullModel::new(k.as_ref(), m.as_ref(), mesh.nodes(), body.interfaces()).unwrap();
     let none = Damping::LossFactor { eta: 0.0 };
@@ -87,7 +119,10 @@ fn statics_are_exact() {
         let hr = reduced_receptance(&body, &[fixed], &dofs, &[0.0], &none).unwrap();
         let hf = full.receptance(&[fixed], &dofs, &[0.0], &none).unwrap();
         let worst = frf_errors(&hr, &hf).max_entry_error;
-        assert!(worst < 1e-9, "hold {fixed}, load {loaded}: static flexibility differs by {worst:e}");
+        assert!(
+            worst < 1e-9,
+            "hold {fixed}, load {loaded}: static flexibility differs by {worst:e}"
+        );
         assert!(hf[0][(0, 0)].re > 0.0 && hf[0][(0, 0)].im == 0.0);
     }
 }
@@ -100,33 +135,80 @@ fn free_free_modes_match_the_full_model() {
     // Bone RBE2, dummy RBE3: worst free-free error 0.46 % (mode 31 of 83 below 900 Hz, at
     // 569 Hz). With a rigid (RBE2) dummy patch the same mesh gives 0.503 % on one mode at
     // 570 Hz: the patch's rigidity loads the interface strongly and CB converges slower.
-    let body = reduce_mesh(&mesh, &mat, &patches(), &itfs(&["bone=bore:rigid", "dummy=dummy:distributed"]), &opts(cutoff)).unwrap();
+    let body = reduce_mesh(
+        &mesh,
+        &mat,
+        &patches(),
+        &itfs(&["bone=bore:rigid", "dummy=dummy:distributed"]),
+        &opts(cutoff),
+    )
+    .unwrap();
     let (k, m) = full_km(&mesh, &mat);
     let full = FullModel::new(k.as_ref(), m.as_ref(), mesh.nodes(), body.interfaces()).unwrap();
     let (kh, mh) = full.matrices();
-    let fm = eigen::solve(kh, mh, ModeSelection::BelowFrequency { max_hz: 0.6 * cutoff }, &EigenOptions::default()).unwrap();
+    let fm = eigen::solve(
+        kh,
+        mh,
+        ModeSelection::BelowFrequency {
+            max_hz: 0.6 * cutoff,
+        },
+        &EigenOptions::default(),
+    )
+    .unwrap();
     let ff = fm.frequencies_hz();
     let fr = body.orthonormal_frequencies_hz();
-    assert!(ff.len() >= 30, "{} full modes below {} Hz", ff.len(), 0.6 * cutoff);
+    assert!(
+        ff.len() >= 30,
+        "{} full modes below {} Hz",
+        ff.len(),
+        0.6 * cutoff
+    );
     for j in 0..6 {
-        assert!(ff[j] < 1e-2 && fr[j] < 1e-2, "rigid mode {j}: full {} reduced {} Hz", ff[j], fr[j]);
+        assert!(
+            ff[j] < 1e-2 && fr[j] < 1e-2,
+            "rigid mode {j}: full {} reduced {} Hz",
+            ff[j],
+            fr[j]
+        );
     }
     let mut worst = 0.0f64;
     for j in 6..ff.len() {
         let e = (fr[j] - ff[j]) / ff[j];
-        assert!(e >= -1e-9, "reduced mode {j} below the full one ({} < {} Hz)", fr[j], ff[j]);
+        assert!(
+            e >= -1e-9,
+            "reduced mode {j} below the full one ({} < {} Hz)",
+            fr[j],
+            ff[j]
+        );
         worst = worst.max(e);
     }
     assert!(worst < 5e-3, "free-free frequency error {worst:e}");
-    eprintln!("{} modes below {} Hz, worst rel. error {worst:.2e}", ff.len() - 6, 0.6 * cutoff);
-
+    eprintln!(
+        "{} modes below {} Hz, worst rel. error {worst:.2e}",
+        ff.len() - 6,
+        0.6 * cutoff
+    );
 }
 
 #[test]
 fn interface_frfs_match_the_full_model_and_improve_with_the_cutoff() {
-    let mesh = tube(&TubeSpec { outer_diameter: OD, inner_diameter: ID, length: LEN, size: 0.005, order: ElementOrder::Tet10 }).unwrap();
+    let mesh = tube(&TubeSpec {
+        outer_diameter: OD,
+        inner_diameter: ID,
+        length: LEN,
+        size: 0.005,
+        order: ElementOrder::Tet10,
+    })
+    .unwrap();
     let mat = Material::new(1e6, 0.45, 1050.0).unwrap();
-    let body = reduce_mesh(&mesh, &mat, &patches(), &itfs(&["bone=bore:rigid", "dummy=dummy:rigid"]), &opts(1500.0)).unwrap();
+    let body = reduce_mesh(
+        &mesh,
+        &mat,
+        &patches(),
+        &itfs(&["bone=bore:rigid", "dummy=dummy:rigid"]),
+        &opts(1500.0),
+    )
+    .unwrap();
     let (k, m) = full_km(&mesh, &mat);
     let full = FullModel::new(k.as_ref(), m.as_ref(), mesh.nodes(), body.interfaces()).unwrap();
     let eta = Damping::LossFactor { eta: 0.1 };
@@ -134,11 +216,17 @@ fn interface_frfs_match_the_full_model_and_improve_with_the_cutoff() {
     // (a) Bone held (the wobbling mass on its bone): every dummy driving-point and transfer FRF.
     let dummy: Vec<usize> = (6..12).collect();
     let hf = full.receptance(&[0], &dummy, &freqs, &eta).unwrap();
-    let held = frf_errors(&reduced_receptance(&body, &[0], &dummy, &freqs, &eta).unwrap(), &hf);
+    let held = frf_errors(
+        &reduced_receptance(&body, &[0], &dummy, &freqs, &eta).unwrap(),
+        &hf,
+    );
     // (b) Free-free, all 12 interface DOFs.
     let all: Vec<usize> = (0..12).collect();
     let hf_free = full.receptance(&[], &all, &freqs, &eta).unwrap();
-    let free = frf_errors(&reduced_receptance(&body, &[], &all, &freqs, &eta).unwrap(), &hf_free);
+    let free = frf_errors(
+        &reduced_receptance(&body, &[], &all, &freqs, &eta).unwrap(),
+        &hf_free,
+    );
     eprintln!("bone held: {held:?}\nfree-free: {free:?}");
     // The headline (normwise over the interface receptance matrix) within 1 %; measured
     // 0.77 % held and 0.13 % free-free. Entrywise, relative to the local driving points,
@@ -151,8 +239,14 @@ fn interface_frfs_match_the_full_model_and_improve_with_the_cutoff() {
     let mut last = held.max_rel_error;
     for c in [1000.0, 700.0, 400.0] {
         let b = body.without_modes_in_range(c, f64::INFINITY).unwrap();
-        let e = frf_errors(&reduced_receptance(&b, &[0], &dummy, &freqs, &eta).unwrap(), &hf);
-        assert!(e.max_rel_error >= last, "cutoff {c} Hz: {e:?} below the error at a higher cutoff ({last:e})");
+        let e = frf_errors(
+            &reduced_receptance(&b, &[0], &dummy, &freqs, &eta).unwrap(),
+            &hf,
+        );
+        assert!(
+            e.max_rel_error >= last,
+            "cutoff {c} Hz: {e:?} below the error at a higher cutoff ({last:e})"
+        );
         last = e.max_rel_error;
     }
 }
@@ -161,7 +255,10 @@ fn interface_frfs_match_the_full_model_and_improve_with_the_cutoff() {
 fn exact_moments(mesh: &TetMesh, rho: f64) -> (f64, [f64; 3], [[f64; 3]; 3]) {
     let (mut m, mut s, mut q) = (0.0, [0.0; 3], [[0.0; 3]; 3]);
     for e in 0..mesh.n_elements() {
-        let v: Vec<[f64; 3]> = mesh.element(e)[..4].iter().map(|&n| mesh.nodes()[n]).collect();
+        let v: Vec<[f64; 3]> = mesh.element(e)[..4]
+            .iter()
+            .map(|&n| mesh.nodes()[n])
+            .collect();
         let vol = mesh.vertex_volume(e);
         let sum: [f64; 3] = std::array::from_fn(|i| v.iter().map(|p| p[i]).sum());
         m += rho * vol;
@@ -180,20 +277,43 @@ fn exact_moments(mesh: &TetMesh, rho: f64) -> (f64, [f64; 3], [[f64; 3]; 3]) {
 fn mass_properties_match_the_mesh_and_the_hollow_cylinder() {
     let mat = Material::new(1e6, 0.45, 1050.0).unwrap();
     // Straight Tet10 box, shifted off the origin: exact integrals.
-    let mut mesh = box_mesh(&BoxSpec { lx: 0.03, ly: 0.02, lz: 0.012, size: 0.006, order: ElementOrder::Tet10 }).unwrap();
-    let shifted: Vec<[f64; 3]> = mesh.nodes().iter().map(|p| [p[0] + 0.011, p[1] - 0.004, p[2] + 0.02]).collect();
-    mesh = TetMesh::new(shifted, mesh.order(), mesh.elements().to_vec()).map(|mut m2| {
-        for (k, v) in mesh.node_sets() {
-            m2.insert_node_set(k, v.clone());
-        }
-        m2
-    }).unwrap();
-    let body = reduce_mesh(&mesh, &mat, &[], &itfs(&["a=xmin", "b=xmax:distributed"]), &opts(1500.0)).unwrap();
+    let mut mesh = box_mesh(&BoxSpec {
+        lx: 0.03,
+        ly: 0.02,
+        lz: 0.012,
+        size: 0.006,
+        order: ElementOrder::Tet10,
+    })
+    .unwrap();
+    let shifted: Vec<[f64; 3]> = mesh
+        .nodes()
+        .iter()
+        .map(|p| [p[0] + 0.011, p[1] - 0.004, p[2] + 0.02])
+        .collect();
+    mesh = TetMesh::new(shifted, mesh.order(), mesh.elements().to_vec())
+        .map(|mut m2| {
+            for (k, v) in mesh.node_sets() {
+                m2.insert_node_set(k, v.clone());
+            }
+            m2
+        })
+        .unwrap();
+    let body = reduce_mesh(
+        &mesh,
+        &mat,
+        &[],
+        &itfs(&["a=xmin", "b=xmax:distributed"]),
+        &opts(1500.0),
+    )
+    .unwrap();
     let (m, s, q) = exact_moments(&mesh, mat.density);
     let c = s.map(|v| v / m);
     assert!((body.mass_kg() - m).abs() <= 1e-10 * m);
     for i in 0..3 {
-        assert!((body.center_of_mass()[i] - c[i]).abs() <= 1e-10 * 0.03, "CoM {i}");
+        assert!(
+            (body.center_of_mass()[i] - c[i]).abs() <= 1e-10 * 0.03,
+            "CoM {i}"
+        );
     }
     let j = body.inertia_about_com();
     let tr: f64 = (0..3).map(|i| q[i][i] - m * c[i] * c[i]).sum();
@@ -201,7 +321,11 @@ fn mass_properties_match_the_mesh_and_the_hollow_cylinder() {
         for b in 0..3 {
             let qc = q[a][b] - m * c[a] * c[b];
             let want = if a == b { tr - qc } else { -qc };
-            assert!((j[a][b] - want).abs() <= 1e-10 * tr, "J[{a}][{b}] {} vs {want}", j[a][b]);
+            assert!(
+                (j[a][b] - want).abs() <= 1e-10 * tr,
+                "J[{a}][{b}] {} vs {want}",
+                j[a][b]
+            );
         }
     }
     // Invariants: I1 = m, I2 = m c, I3 = I4 = 0 (mean axis), I6 = I, I7 = J_C + parallel axis.
@@ -215,8 +339,16 @@ fn mass_properties_match_the_mesh_and_the_hollow_cylinder() {
     let phi_scale = 1.0 / m.sqrt();
     for jm in 0..ne {
         for i in 0..3 {
-            assert!(inv.i3[jm][i].abs() < 1e-9 * m.sqrt(), "I3[{jm}] = {:?}", inv.i3[jm]);
-            assert!(inv.i4[jm][i].abs() < 1e-9 * m.sqrt() * 0.05, "I4[{jm}] = {:?}", inv.i4[jm]);
+            assert!(
+                inv.i3[jm][i].abs() < 1e-9 * m.sqrt(),
+                "I3[{jm}] = {:?}",
+                inv.i3[jm]
+            );
+            assert!(
+                inv.i4[jm][i].abs() < 1e-9 * m.sqrt() * 0.05,
+                "I4[{jm}] = {:?}",
+                inv.i4[jm]
+            );
         }
         for k in 0..ne {
             let want = if jm == k { 1.0 } else { 0.0 };
@@ -227,12 +359,21 @@ fn mass_properties_match_the_mesh_and_the_hollow_cylinder() {
     for a in 0..3 {
         for b in 0..3 {
             let want = q[a][b];
-            let i7_ab = if a == b { (0..3).map(|i| q[i][i]).sum::<f64>() } else { 0.0 } - want;
-            assert!((inv.i7[a][b] - i7_ab).abs() <= 1e-10 * tr * 10.0, "I7[{a}][{b}]");
+            let i7_ab = if a == b {
+                (0..3).map(|i| q[i][i]).sum::<f64>()
+            } else {
+                0.0
+            } - want;
+            assert!(
+                (inv.i7[a][b] - i7_ab).abs() <= 1e-10 * tr * 10.0,
+                "I7[{a}][{b}]"
+            );
         }
     }
     // I5, I8, I9 against a direct Σ m_pq evaluation from the orthonormal shapes.
-    let shapes = body.orthonormal_shapes(&(6..body.n_coordinates()).collect::<Vec<_>>()).unwrap();
+    let shapes = body
+        .orthonormal_shapes(&(6..body.n_coordinates()).collect::<Vec<_>>())
+        .unwrap();
     let (_, mfull) = full_km(&mesh, &mat);
     let md = mfull.as_ref().to_dense();
     let nn = mesh.n_nodes();
@@ -245,9 +386,18 @@ fn mass_properties_match_the_mesh_and_the_hollow_cylinder() {
     for jm in [0, ne / 2, ne - 1] {
         for k in [0, 1, ne - 1] {
             let i5 = inv.i5(jm, k);
-            let want = [gs[5][(jm, k)] - gs[7][(jm, k)], gs[6][(jm, k)] - gs[2][(jm, k)], gs[1][(jm, k)] - gs[3][(jm, k)]];
+            let want = [
+                gs[5][(jm, k)] - gs[7][(jm, k)],
+                gs[6][(jm, k)] - gs[2][(jm, k)],
+                gs[1][(jm, k)] - gs[3][(jm, k)],
+            ];
             for a in 0..3 {
-                assert!((i5[a] - want[a]).abs() < 1e-9, "I5[{jm},{k}][{a}] {} vs {}", i5[a], want[a]);
+                assert!(
+                    (i5[a] - want[a]).abs() < 1e-9,
+                    "I5[{jm},{k}][{a}] {} vs {}",
+                    i5[a],
+                    want[a]
+                );
             }
             let i9 = inv.i9(jm, k);
             let tr = gs[0][(jm, k)] + gs[4][(jm, k)] + gs[8][(jm, k)];
@@ -264,7 +414,10 @@ fn mass_properties_match_the_mesh_and_the_hollow_cylinder() {
         for a in 0..3 {
             for b in 0..3 {
                 let want = p[(b, a)] - if a == b { tr } else { 0.0 };
-                assert!((inv.i8[jm][a][b] - want).abs() < 1e-9 * m.sqrt() * 0.05, "I8");
+                assert!(
+                    (inv.i8[jm][a][b] - want).abs() < 1e-9 * m.sqrt() * 0.05,
+                    "I8"
+                );
             }
         }
     }
@@ -277,12 +430,22 @@ fn mass_properties_match_the_mesh_and_the_hollow_cylinder() {
     let jz = mass * (ro * ro + ri * ri) / 2.0;
     let jx = mass * (3.0 * (ro * ro + ri * ri) + LEN * LEN) / 12.0;
     let rel = |a: f64, b: f64| (a - b).abs() / b;
-    assert!(rel(body.mass_kg(), mass) < 2e-3, "mass {} vs {mass}", body.mass_kg());
+    assert!(
+        rel(body.mass_kg(), mass) < 2e-3,
+        "mass {} vs {mass}",
+        body.mass_kg()
+    );
     let j = body.inertia_about_com();
-    assert!(rel(j[2][2], jz) < 4e-3 && rel(j[0][0], jx) < 4e-3 && rel(j[1][1], jx) < 4e-3, "{j:?} vs {jx} {jz}");
+    assert!(
+        rel(j[2][2], jz) < 4e-3 && rel(j[0][0], jx) < 4e-3 && rel(j[1][1], jx) < 4e-3,
+        "{j:?} vs {jx} {jz}"
+    );
     assert!(j[0][1].abs() < 1e-9 * jz && j[0][2].abs() < 1e-9 * jz);
     let c = body.center_of_mass();
-    assert!(c[0].abs() < 1e-12 && c[1].abs() < 1e-12 && (c[2] - LEN / 2.0).abs() < 1e-12, "{c:?}");
+    assert!(
+        c[0].abs() < 1e-12 && c[1].abs() < 1e-12 && (c[2] - LEN / 2.0).abs() < 1e-12,
+        "{c:?}"
+    );
 }
 
 #[test]
@@ -297,9 +460,20 @@ fn material_rescale_equals_a_fresh_reduction() {
     let dt = t.elapsed();
     // Same modes below the *rescaled* cutoff: the fresh reduction at cutoff × √((E'/E)/(ρ'/ρ)).
     let f = ((e2 / 1e6) / (r2 / 1050.0)).sqrt();
-    let fresh = reduce_mesh(&mesh, &Material::new(e2, 0.45, r2).unwrap(), &patches(), &specs, &opts(1500.0 * f)).unwrap();
+    let fresh = reduce_mesh(
+        &mesh,
+        &Material::new(e2, 0.45, r2).unwrap(),
+        &patches(),
+        &specs,
+        &opts(1500.0 * f),
+    )
+    .unwrap();
     assert_eq!(scaled.n_modes(), fresh.n_modes());
-    for (a, b) in scaled.fixed_interface_eigenvalues().iter().zip(fresh.fixed_interface_eigenvalues()) {
+    for (a, b) in scaled
+        .fixed_interface_eigenvalues()
+        .iter()
+        .zip(fresh.fixed_interface_eigenvalues())
+    {
         assert!((a - b).abs() <= 1e-10 * b, "{a} vs {b}");
     }
     let nb = body.n_boundary();
@@ -307,7 +481,10 @@ fn material_rescale_equals_a_fresh_reduction() {
     let (kf, mf) = sign_normalised(fresh.stiffness_matrix(), fresh.mass_matrix(), nb);
     let (dk, dm) = (scaled_diff(&ks, &kf), scaled_diff(&ms, &mf));
     assert!(dk < 1e-10 && dm < 1e-9, "K_r {dk:e}, M_r {dm:e}");
-    for (a, b) in scaled.orthonormal_eigenvalues()[6..].iter().zip(&fresh.orthonormal_eigenvalues()[6..]) {
+    for (a, b) in scaled.orthonormal_eigenvalues()[6..]
+        .iter()
+        .zip(&fresh.orthonormal_eigenvalues()[6..])
+    {
         assert!((a - b).abs() <= 1e-9 * b, "orthonormal {a} vs {b}");
     }
     assert!((scaled.mass_kg() - fresh.mass_kg()).abs() <= 1e-12 * fresh.mass_kg());
@@ -320,9 +497,16 @@ fn material_rescale_equals_a_fresh_reduction() {
     let s0 = body.cb_shape(nb).unwrap();
     let s1 = scaled.cb_shape(nb).unwrap();
     let ratio = (r2 / 1050.0f64).sqrt();
-    assert!(s0.iter().zip(&s1).all(|(a, b)| (a / ratio - b).abs() <= 1e-15 * a.abs().max(1e-300) + 1e-300));
+    assert!(
+        s0.iter()
+            .zip(&s1)
+            .all(|(a, b)| (a / ratio - b).abs() <= 1e-15 * a.abs().max(1e-300) + 1e-300)
+    );
     assert_eq!(body.cb_shape(0).unwrap(), scaled.cb_shape(0).unwrap());
-    eprintln!("with_material took {dt:?} for n_r = {}", body.n_coordinates());
+    eprintln!(
+        "with_material took {dt:?} for n_r = {}",
+        body.n_coordinates()
+    );
 }
 
 #[test]
@@ -335,8 +519,14 @@ fn disabling_modes_equals_a_reduction_at_the_lower_cutoff() {
     let cut = body.without_modes_in_range(900.0, f64::INFINITY).unwrap();
     assert!(low.n_modes() < body.n_modes());
     assert_eq!(cut.n_modes(), low.n_modes());
-    assert_eq!(cut.fixed_mode_indices(), &(0..low.n_modes()).collect::<Vec<_>>()[..]);
-    for (a, b) in cut.orthonormal_eigenvalues()[6..].iter().zip(&low.orthonormal_eigenvalues()[6..]) {
+    assert_eq!(
+        cut.fixed_mode_indices(),
+        &(0..low.n_modes()).collect::<Vec<_>>()[..]
+    );
+    for (a, b) in cut.orthonormal_eigenvalues()[6..]
+        .iter()
+        .zip(&low.orthonormal_eigenvalues()[6..])
+    {
         assert!((a - b).abs() <= 1e-9 * b, "{a} vs {b}");
     }
     assert!(body.without_modes(&[body.n_modes()]).is_err());

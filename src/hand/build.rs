@@ -211,8 +211,8 @@ pub struct RigGeometry {
     pub handle_centre: [f64; 3],
     /// Handle axis direction (unit).
     pub handle_axis: [f64; 3],
-    /// Pull direction of the preload and the dynamic force (unit, from the handle towards the
-    /// MCP joint).
+    /// Pull direction of the preload and the dynamic force (unit, from the handle axis towards
+    /// the MCP joint: towards the palm, the direction of a gripping action).
     pub pull: [f64; 3],
     /// Initial penetration of the proximal and distal wobbling masses into the handle (m;
     /// negative: a gap).
@@ -359,10 +359,8 @@ impl<'a> Builder<'a> {
             Translation3::from(seg.point([0.5 * lt, 0.0, 0.0]).coords),
             q,
         );
-        let dummy = Isometry3::from_parts(
-            Translation3::from(seg.point([dummy_x, 0.0, 0.0]).coords),
-            q,
-        );
+        let dummy =
+            Isometry3::from_parts(Translation3::from(seg.point([dummy_x, 0.0, 0.0]).coords), q);
         self.marker(&bone, "wm", &centre);
         match self.variant {
             Variant::Rigid => {
@@ -483,15 +481,28 @@ impl<'a> Builder<'a> {
 
     /// A joint between two bodies at a hand joint (cardan: universal, hinge: revolute) with
     /// joint torques on every free axis, neutral at the posture.
-    fn joint(&mut self, name: &str, kind: JointKind, frame: &Isometry3<f64>, parent: &str, child: &str, flexion: f64, abduction: f64) {
+    fn joint(
+        &mut self,
+        name: &str,
+        kind: JointKind,
+        frame: &Isometry3<f64>,
+        parent: &str,
+        child: &str,
+        flexion: f64,
+        abduction: f64,
+    ) {
         let p = self.p;
         let k = |s: &str| p.v(&format!("{name}.{s}"));
         // Marker axes: cardan — x = the parent's z (abduction, first axis), y = y (flexion,
         // second axis); hinge — z = y (flexion). The child marker is the parent one turned by
         // the posture, so the joint coordinates start at the posture angles.
         let axes = match kind {
-            JointKind::Cardan => nalgebra::Matrix3::from_columns(&[Vector3::z(), Vector3::y(), -Vector3::x()]),
-            JointKind::Hinge => nalgebra::Matrix3::from_columns(&[Vector3::x(), -Vector3::z(), Vector3::y()]),
+            JointKind::Cardan => {
+                nalgebra::Matrix3::from_columns(&[Vector3::z(), Vector3::y(), -Vector3::x()])
+            }
+            JointKind::Hinge => {
+                nalgebra::Matrix3::from_columns(&[Vector3::x(), -Vector3::z(), Vector3::y()])
+            }
         };
         let m = UnitQuaternion::from_matrix(&axes);
         let turn = match kind {
@@ -567,10 +578,14 @@ fn nearest_on_axis(seg: &HandSegment, world: &Point3<f64>) -> (f64, f64) {
 /// The middle-finger impedance rig of the hand paper (Fig. 5): a massless coupling dummy on a
 /// 3D spring-damper to ground (translations only), the MCP cardan and the PIP and DIP hinges
 /// with joint torques, the middle wobbling mass's interaction dummy fixed to a massless handle
-/// that slides on a prismatic joint along the pull direction (from the handle axis towards the
-/// MCP joint), the proximal and distal wobbling masses in penalty contact with the handle
+/// that slides on a prismatic joint along the pull direction (towards the palm: from the handle
+/// axis to the MCP joint), the proximal and distal wobbling masses in penalty contact with the handle
 /// cylinder, a static preload and the driving-point impedance at the handle.
-pub fn build_rig(p: &HandParams, variant: Variant, files: &FileLayout) -> Result<HandModel, HandError> {
+pub fn build_rig(
+    p: &HandParams,
+    variant: Variant,
+    files: &FileLayout,
+) -> Result<HandModel, HandError> {
     let g = hand_geometry(p);
     let seg = |s: &str| {
         g.segment(&format!("middle.{s}"))
@@ -587,9 +602,12 @@ pub fn build_rig(p: &HandParams, variant: Variant, files: &FileLayout) -> Result
     let to_mcp = mcp - centre;
     if to_mcp.norm() < r_h {
         return Err(HandError::Geometry(
-            "the MCP joint lies inside the handle: check the posture and the handle diameter".into(),
+            "the MCP joint lies inside the handle: check the posture and the handle diameter"
+                .into(),
         ));
     }
+    // Preload and dynamic force pull the handle towards the palm, the direction of a gripping
+    // action (hand paper, sec. 2.2): along the line from the handle axis to the MCP joint.
     let pull = to_mcp.normalize();
     let (xp, dp) = nearest_on_axis(&prox, &centre);
     let (xd, dd) = nearest_on_axis(&dist, &centre);
@@ -641,13 +659,23 @@ pub fn build_rig(p: &HandParams, variant: Variant, files: &FileLayout) -> Result
         } else {
             body_name(&j.parent)
         };
-        b.joint(&j.name, j.kind, &j.frame, &parent, &body_name(&j.child), j.flexion, j.abduction);
+        b.joint(
+            &j.name,
+            j.kind,
+            &j.frame,
+            &parent,
+            &body_name(&j.child),
+            j.flexion,
+            j.abduction,
+        );
     }
     // Handle: massless, sliding along the pull direction, welded to the middle dummy.
-    let q_pull = UnitQuaternion::rotation_between(&Vector3::z(), &pull)
-        .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
-    let q_axis = UnitQuaternion::rotation_between(&Vector3::z(), &axis)
-        .unwrap_or_else(|| UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+    let q_pull = UnitQuaternion::rotation_between(&Vector3::z(), &pull).unwrap_or_else(|| {
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+    });
+    let q_axis = UnitQuaternion::rotation_between(&Vector3::z(), &axis).unwrap_or_else(|| {
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+    });
     b.model.bodies.push(BodySpec {
         name: "handle".into(),
         kind: "massless".into(),
@@ -657,7 +685,11 @@ pub fn build_rig(p: &HandParams, variant: Variant, files: &FileLayout) -> Result
     let slide = Isometry3::from_parts(Translation3::from(centre.coords), q_pull);
     b.marker("ground", "handle", &slide);
     b.marker("handle", "slide", &slide);
-    b.marker("handle", "axis", &Isometry3::from_parts(Translation3::from(centre.coords), q_axis));
+    b.marker(
+        "handle",
+        "axis",
+        &Isometry3::from_parts(Translation3::from(centre.coords), q_axis),
+    );
     let weld = Isometry3::from_parts(
         Translation3::from(mid.point([xm, 0.0, 0.0]).coords),
         body_rotation(&mid),
@@ -735,7 +767,11 @@ pub fn build_rig(p: &HandParams, variant: Variant, files: &FileLayout) -> Result
 /// bodies), the palm bone welded to ground, CMC and MCP cardans, thumb IP, PIP and DIP hinges
 /// with joint torques on every axis. Interaction dummies sit at the middle of each finger
 /// wobbling mass's palmar side (and at the palmar face of the palm's).
-pub fn build_hand(p: &HandParams, variant: Variant, files: &FileLayout) -> Result<HandModel, HandError> {
+pub fn build_hand(
+    p: &HandParams,
+    variant: Variant,
+    files: &FileLayout,
+) -> Result<HandModel, HandError> {
     let g: HandGeometry = hand_geometry(p);
     let mut b = Builder::new(p, variant, files, "hand");
     b.model.statics = Some(StaticsSpec {
@@ -747,9 +783,55 @@ pub fn build_hand(p: &HandParams, variant: Variant, files: &FileLayout) -> Resul
         b.segment(s, 0.5 * s.tube_length)?;
     }
     for j in &g.joints {
-        b.joint(&j.name, j.kind, &j.frame, &body_name(&j.parent), &body_name(&j.child), j.flexion, j.abduction);
+        b.joint(
+            &j.name,
+            j.kind,
+            &j.frame,
+            &body_name(&j.parent),
+            &body_name(&j.child),
+            j.flexion,
+            j.abduction,
+        );
     }
+    // One analysis so that `modalflex run` has something to show: the driving-point impedance
+    // at the middle finger's middle interaction dummy, pressed palmar (−z of its segment).
+    let mid = g
+        .segment("middle.middle")
+        .ok_or_else(|| HandError::Geometry("no segment middle.middle".into()))?;
+    b.model.frf = Some(FrfSpec {
+        input: ProbeSpec {
+            marker: "middle_middle_wm.dummy".into(),
+            direction: arr(mid.frame.rotation * -Vector3::z()),
+            rotational: false,
+        },
+        output: None,
+        quantity: "impedance".into(),
+        freq_hz: FreqRange {
+            start: p.v("rig.f_min"),
+            stop: p.v("rig.f_max"),
+            step: p.v("rig.f_step"),
+        },
+        method: None,
+    });
     Ok(b.finish(None))
+}
+
+/// Makes the mesh and cache paths of a model's flexible bodies relative to `base` (the folder
+/// the model file is written to), so that the written model runs from anywhere.
+pub fn relative_to(model: &mut ModelFile, base: &Path) {
+    let rel = |p: &Path| -> PathBuf {
+        p.strip_prefix(base)
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|_| p.to_path_buf())
+    };
+    for b in &mut model.bodies {
+        if let Some(r) = &mut b.reduction {
+            r.mesh = rel(&r.mesh);
+        }
+        if let Some(c) = &b.cache {
+            b.cache = Some(rel(Path::new(c)).display().to_string());
+        }
+    }
 }
 
 /// The palm: a bone block welded to ground and its wobbling mass (a block with the bone as its
@@ -802,8 +884,16 @@ fn palm(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandError> {
             // The box generator spans [0, l]: the mesh frame is shifted by half the edges.
             let h = b.p.v("mesh.element_size");
             let half = Vector3::new(0.5 * lt[0], 0.5 * lt[1], 0.5 * lt[2]);
-            let cmin = [half.x - 0.5 * lb[0], half.y - 0.5 * lb[1], half.z - 0.5 * lb[2]];
-            let cmax = [half.x + 0.5 * lb[0], half.y + 0.5 * lb[1], half.z + 0.5 * lb[2]];
+            let cmin = [
+                half.x - 0.5 * lb[0],
+                half.y - 0.5 * lb[1],
+                half.z - 0.5 * lb[2],
+            ];
+            let cmax = [
+                half.x + 0.5 * lb[0],
+                half.y + 0.5 * lb[1],
+                half.z + 0.5 * lb[2],
+            ];
             let recipe = MeshRecipe::Block(BoxCavitySpec {
                 outer: BoxSpec {
                     lx: lt[0],
@@ -819,7 +909,10 @@ fn palm(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandError> {
             let (y0, y1) = (half.y - 0.3 * lt[1], half.y + 0.3 * lt[1]);
             let tol = 1e-9 * lt[2];
             let mut patches = BTreeMap::new();
-            patches.insert("dummy".to_string(), format!("box:{x0},{x1},{y0},{y1},{},{}", -tol, tol));
+            patches.insert(
+                "dummy".to_string(),
+                format!("box:{x0},{x1},{y0},{y1},{},{}", -tol, tol),
+            );
             let spec = ReductionSpec {
                 mesh: b.files.mesh_dir.join("palm_wm.msh"),
                 material: b.tissue()?,
@@ -866,8 +959,22 @@ fn palm(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandError> {
     // The palm's bushing markers keep the palm axes (those of the flexible mesh's interface):
     // axial = palm x.
     let k = |s: &str| b.p.v(&format!("palm.bushing.{s}"));
-    let stiffness = [k("k_axial"), k("k_radial"), k("k_radial"), k("kr_axial"), k("kr_radial"), k("kr_radial")];
-    let damping = [k("c_axial"), k("c_radial"), k("c_radial"), k("cr_axial"), k("cr_radial"), k("cr_radial")];
+    let stiffness = [
+        k("k_axial"),
+        k("k_radial"),
+        k("k_radial"),
+        k("kr_axial"),
+        k("kr_radial"),
+        k("kr_radial"),
+    ];
+    let damping = [
+        k("c_axial"),
+        k("c_radial"),
+        k("c_radial"),
+        k("cr_axial"),
+        k("cr_radial"),
+        k("cr_radial"),
+    ];
     b.model.forces.push(ForceSpec {
         name: "palm_wm_bushing".into(),
         kind: "bushing".into(),
@@ -882,14 +989,16 @@ fn palm(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandError> {
     Ok(())
 }
 
-/// Relative paths for an exported model: meshes and cache beside the model file.
+/// Paths for an exported model: meshes in `STEM-meshes/` and the cache in `STEM-cache/` beside
+/// the model file (see [`relative_to`] for the paths written into the model).
 pub fn export_layout(model_path: &Path) -> FileLayout {
     let stem = model_path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "hand".into());
+    let dir = model_path.parent().unwrap_or(Path::new(""));
     FileLayout {
-        mesh_dir: PathBuf::from(format!("{stem}-meshes")),
-        cache_dir: PathBuf::from(format!("{stem}-cache")),
+        mesh_dir: dir.join(format!("{stem}-meshes")),
+        cache_dir: dir.join(format!("{stem}-cache")),
     }
 }

@@ -126,13 +126,12 @@ pub struct ReducedSet {
 /// Returns the set and the seconds spent meshing and reducing.
 pub fn reduce_all(
     model: &HandModel,
-    progress: &dyn Fn(&str),
+    progress: &(dyn Fn(&str) + Sync),
 ) -> Result<(ReducedSet, f64, f64), HandError> {
     let t = Instant::now();
     model.write_meshes()?;
     let meshing = t.elapsed().as_secs_f64();
     let t = Instant::now();
-    let mut set = ReducedSet::default();
     for w in &model.wobbling_masses {
         if let Some(d) = w.cache.parent()
             && !d.as_os_str().is_empty()
@@ -142,35 +141,50 @@ pub fn reduce_all(
                 source,
             })?;
         }
-        let t1 = Instant::now();
-        let (rb, cached) = w
-            .spec
-            .reduce_cached(&w.cache, &crate::modal::EigenOptions::default())
-            .map_err(|e| HandError::Reduction {
+    }
+    // The bodies are independent: reduce them in parallel (each eigen solution is itself
+    // parallel inside, rayon shares the cores), largest first so the long one starts at once.
+    let mut order: Vec<&super::build::WobblingMassMesh> = model.wobbling_masses.iter().collect();
+    order.sort_by_key(|w| std::cmp::Reverse(recipe_size(&w.recipe)));
+    use rayon::prelude::*;
+    let results: Vec<Result<(String, ReducedBody, ReducedInfo), HandError>> = order
+        .par_iter()
+        .map(|w| {
+            let t1 = Instant::now();
+            let (rb, cached) = w
+                .spec
+                .reduce_cached(&w.cache, &crate::modal::EigenOptions::default())
+                .map_err(|e| HandError::Reduction {
+                    body: w.body.clone(),
+                    message: e.to_string(),
+                })?;
+            let info = ReducedInfo {
                 body: w.body.clone(),
-                message: e.to_string(),
-            })?;
-        let info = ReducedInfo {
-            body: w.body.clone(),
-            modes_kept: rb.n_modes(),
-            fe_dofs: 3 * rb.nodes().len(),
-            from_cache: cached,
-            reduction_s: {
-                let t = rb.timing();
-                t.transform + t.constraint_modes + t.eigen + t.reduced
-            },
-            mass_kg: rb.mass_kg(),
-        };
-        progress(&format!(
-            "  {}: {} modes below {} Hz, {} FE DOFs, {} ({:.2} s)",
-            w.body,
-            info.modes_kept,
-            w.spec.max_freq_hz,
-            info.fe_dofs,
-            if cached { "from the cache" } else { "reduced" },
-            t1.elapsed().as_secs_f64()
-        ));
-        set.bodies.insert(w.body.clone(), (Arc::new(rb), info));
+                modes_kept: rb.n_modes(),
+                fe_dofs: 3 * rb.nodes().len(),
+                from_cache: cached,
+                reduction_s: {
+                    let t = rb.timing();
+                    t.transform + t.constraint_modes + t.eigen + t.reduced
+                },
+                mass_kg: rb.mass_kg(),
+            };
+            progress(&format!(
+                "  {}: {} modes below {} Hz, {} FE DOFs, {} ({:.2} s)",
+                w.body,
+                info.modes_kept,
+                w.spec.max_freq_hz,
+                info.fe_dofs,
+                if cached { "from the cache" } else { "reduced" },
+                t1.elapsed().as_secs_f64()
+            ));
+            Ok((w.body.clone(), rb, info))
+        })
+        .collect();
+    let mut set = ReducedSet::default();
+    for r in results {
+        let (name, rb, info) = r?;
+        set.bodies.insert(name, (Arc::new(rb), info));
     }
     Ok((set, meshing, t.elapsed().as_secs_f64()))
 }
@@ -178,13 +192,20 @@ pub fn reduce_all(
 /// The flexible bodies of an evaluation: the base reductions rescaled to the parameters'
 /// tissue modulus and density (exact for a homogeneous body with the same ν, no re-solve), with
 /// the parameters' damping ratio.
-fn flex_source(p: &HandParams, model: &HandModel, set: &ReducedSet) -> Result<MemoryFlexSource, HandError> {
+fn flex_source(
+    p: &HandParams,
+    model: &HandModel,
+    set: &ReducedSet,
+) -> Result<MemoryFlexSource, HandError> {
     let mut src = MemoryFlexSource::default();
     for w in &model.wobbling_masses {
-        let (rb, _) = set.bodies.get(&w.body).ok_or_else(|| HandError::Reduction {
-            body: w.body.clone(),
-            message: "not reduced".into(),
-        })?;
+        let (rb, _) = set
+            .bodies
+            .get(&w.body)
+            .ok_or_else(|| HandError::Reduction {
+                body: w.body.clone(),
+                message: "not reduced".into(),
+            })?;
         let (e, rho) = (p.v("tissue.youngs_modulus"), p.v("tissue.density"));
         let m = rb.material().ok_or_else(|| HandError::Reduction {
             body: w.body.clone(),
@@ -193,23 +214,27 @@ fn flex_source(p: &HandParams, model: &HandModel, set: &ReducedSet) -> Result<Me
         if (m.poisson_ratio - p.v("tissue.poisson_ratio")).abs() > 0.0 {
             return Err(HandError::Reduction {
                 body: w.body.clone(),
-                message: "the reduced body's Poisson ratio differs from the parameters' (re-reduce)".into(),
+                message:
+                    "the reduced body's Poisson ratio differs from the parameters' (re-reduce)"
+                        .into(),
             });
         }
         let scaled = if m.youngs_modulus == e && m.density == rho {
             (**rb).clone()
         } else {
-            rb.with_material(e, rho).map_err(|err| HandError::Reduction {
-                body: w.body.clone(),
-                message: err.to_string(),
-            })?
+            rb.with_material(e, rho)
+                .map_err(|err| HandError::Reduction {
+                    body: w.body.clone(),
+                    message: err.to_string(),
+                })?
         };
-        let body = scaled
-            .with_damping(w.spec.damping.clone())
-            .map_err(|err| HandError::Reduction {
-                body: w.body.clone(),
-                message: err.to_string(),
-            })?;
+        let body =
+            scaled
+                .with_damping(w.spec.damping.clone())
+                .map_err(|err| HandError::Reduction {
+                    body: w.body.clone(),
+                    message: err.to_string(),
+                })?;
         src.insert(&w.body, &body, "hand model")?;
     }
     Ok(src)
@@ -222,10 +247,28 @@ pub fn run_rig(
     model: &HandModel,
     set: &ReducedSet,
 ) -> Result<VariantRun, HandError> {
+    let freqs = crate::mbs::model::FreqRange {
+        start: p.v("rig.f_min"),
+        stop: p.v("rig.f_max"),
+        step: p.v("rig.f_step"),
+    }
+    .values()?;
+    run_rig_at(p, model, set, &freqs)
+}
+
+/// [`run_rig`] at the given frequencies (Hz).
+pub fn run_rig_at(
+    p: &HandParams,
+    model: &HandModel,
+    set: &ReducedSet,
+    freqs: &[f64],
+) -> Result<VariantRun, HandError> {
     let mut timing = StageTimes::default();
     let t = Instant::now();
     let sys: System = match model.variant {
-        Variant::Rigid => model.model.build(Path::new("."), &mut MemoryFlexSource::default())?,
+        Variant::Rigid => model
+            .model
+            .build(Path::new("."), &mut MemoryFlexSource::default())?,
         Variant::Flexible => {
             let mut src = flex_source(p, model, set)?;
             model.model.build(Path::new("."), &mut src)?
@@ -249,25 +292,22 @@ pub fn run_rig(
         .collect();
     let t = Instant::now();
     let lin = linearise(&sys, &eq)?;
-    let rig = model.rig.as_ref().ok_or_else(|| HandError::Geometry("not a rig model".into()))?;
+    let rig = model
+        .rig
+        .as_ref()
+        .ok_or_else(|| HandError::Geometry("not a rig model".into()))?;
     let probe = Probe {
         marker: sys.marker("handle.slide")?,
         direction: Vector3::from(rig.pull),
         rotational: false,
     };
-    let freqs = crate::mbs::model::FreqRange {
-        start: p.v("rig.f_min"),
-        stop: p.v("rig.f_max"),
-        step: p.v("rig.f_step"),
-    }
-    .values()?;
     let r = frf(
         &sys,
         &lin,
         &FrfOptions {
             input: probe.clone(),
             output: probe,
-            freqs_hz: freqs,
+            freqs_hz: freqs.to_vec(),
         },
     )?;
     let impedance = r.response(ResponseKind::Impedance)?;
@@ -306,7 +346,7 @@ pub fn run_variant(
     p: &HandParams,
     variant: Variant,
     cache: &Path,
-    progress: &dyn Fn(&str),
+    progress: &(dyn Fn(&str) + Sync),
 ) -> Result<VariantRun, HandError> {
     let files = layout(cache);
     let model = build_rig(p, variant, &files)?;
@@ -381,7 +421,13 @@ fn read_band(
     };
     let names: Vec<String> = header
         .split(',')
-        .map(|t| t.split('[').next().unwrap_or("").trim().to_ascii_lowercase())
+        .map(|t| {
+            t.split('[')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_ascii_lowercase()
+        })
         .collect();
     let col = |n: &str| names.iter().position(|x| x == n);
     let (Some(a), Some(b), Some(c), Some(d)) = (
@@ -399,7 +445,9 @@ fn read_band(
             let x: f64 = cells
                 .get(ci)
                 .and_then(|s| s.trim().parse().ok())
-                .ok_or_else(|| format!("line {}: column `{}` is not a number", line + 1, names[ci]))?;
+                .ok_or_else(|| {
+                    format!("line {}: column `{}` is not a number", line + 1, names[ci])
+                })?;
             v[k].push(x);
         }
     }
@@ -427,4 +475,640 @@ pub fn metrics(model: &FrequencyResponse, measured: &Measured) -> Result<(f64, f
         crate::biodyn::fit::error_eq23(measured.response.values(), m.values()),
         crate::biodyn::fit::r_squared(measured.response.values(), m.values()),
     ))
+}
+
+/// Which parameters a fit may vary: stiffness, damping and density parameters (the flexible
+/// variant rescales its reductions for the tissue modulus and density; nothing that would change
+/// a mesh, an interface or the cutoff).
+pub fn fittable(key: &str) -> bool {
+    let leaf = key.rsplit('.').next().unwrap_or(key);
+    let stiff_damp = ["k_", "c_", "kr_", "cr_", "coupling_k_", "coupling_c_"]
+        .iter()
+        .any(|p| leaf.starts_with(p));
+    stiff_damp
+        || matches!(
+            key,
+            "contact.stiffness"
+                | "contact.damping"
+                | "tissue.youngs_modulus"
+                | "tissue.density"
+                | "tissue.damping_ratio"
+                | "bone.density"
+        )
+}
+
+/// The parameters fitted by default: the middle finger's joint torques (flexion), its bushings
+/// (radial stiffness and damping), the coupling spring-damper and the tissue damping.
+pub fn default_fit_params() -> Vec<String> {
+    let mut v: Vec<String> = ["mcp", "pip", "dip"]
+        .iter()
+        .flat_map(|j| {
+            [
+                format!("middle.{j}.k_flexion"),
+                format!("middle.{j}.c_flexion"),
+            ]
+        })
+        .collect();
+    for s in ["proximal", "middle", "distal"] {
+        v.push(format!("middle.{s}.bushing.k_radial"));
+        v.push(format!("middle.{s}.bushing.c_radial"));
+    }
+    v.extend(["rig.coupling_k_x", "rig.coupling_c_x"].map(String::from));
+    v
+}
+
+/// A fitted parameter: `KEY` (default bounds) or `KEY=LO:HI` (SI).
+#[derive(Clone, Debug, PartialEq)]
+pub struct FitParam {
+    /// Parameter key.
+    pub key: String,
+    /// Bounds.
+    pub lo: f64,
+    /// Upper bound.
+    pub hi: f64,
+}
+
+/// Parses fit parameters; default bounds are start/10 … start·10 (densities ×0.5 … ×2, the
+/// damping ratio 0 … 0.9, the tissue modulus the in-vivo range 0.05–0.5 MPa).
+pub fn parse_fit_params(p: &HandParams, items: &[String]) -> Result<Vec<FitParam>, HandError> {
+    let mut out: Vec<FitParam> = Vec::new();
+    for it in items {
+        let (key, range) = match it.split_once('=') {
+            Some((k, r)) => (k.trim(), Some(r.trim())),
+            None => (it.trim(), None),
+        };
+        let x = p.get(key)?;
+        if !fittable(key) {
+            return Err(HandError::Option(format!(
+                "--fit-params: `{key}` cannot be fitted (only stiffness, damping and density parameters and the tissue modulus; geometry, mesh and cutoff change the reduced bodies)"
+            )));
+        }
+        if out.iter().any(|f| f.key == key) {
+            return Err(HandError::Option(format!(
+                "--fit-params: `{key}` given twice"
+            )));
+        }
+        let (lo, hi) = match range {
+            Some(r) => {
+                let (a, b) = r.split_once(':').ok_or_else(|| {
+                    HandError::Option(format!("--fit-params: `{it}`: bounds must be LO:HI"))
+                })?;
+                let num = |s: &str| {
+                    s.trim().parse::<f64>().map_err(|_| {
+                        HandError::Option(format!("--fit-params: `{it}`: `{s}` is not a number"))
+                    })
+                };
+                (num(a)?, num(b)?)
+            }
+            None => match key {
+                "tissue.youngs_modulus" => (5e4, 5e5),
+                "tissue.damping_ratio" => (0.0, 0.9),
+                "tissue.density" | "bone.density" => (0.5 * x, 2.0 * x),
+                _ if x > 0.0 => (0.1 * x, 10.0 * x),
+                _ => (0.0, 1.0),
+            },
+        };
+        if !(lo.is_finite() && hi.is_finite() && lo < hi && x >= lo && x <= hi) {
+            return Err(HandError::Option(format!(
+                "--fit-params: `{key}` = {x} must lie inside its bounds [{lo}, {hi}]"
+            )));
+        }
+        out.push(FitParam {
+            key: key.to_string(),
+            lo,
+            hi,
+        });
+    }
+    if out.is_empty() {
+        return Err(HandError::Option("--fit-params: no parameters".into()));
+    }
+    Ok(out)
+}
+
+/// The rig as a [`crate::biodyn::fit::ResponseModel`] of the fitted parameters.
+struct RigModel<'a> {
+    base: HandParams,
+    variant: Variant,
+    files: FileLayout,
+    set: &'a ReducedSet,
+    keys: Vec<String>,
+}
+
+impl crate::biodyn::fit::ResponseModel for RigModel<'_> {
+    fn parameter_names(&self) -> Vec<String> {
+        self.keys.clone()
+    }
+    fn response(
+        &self,
+        x: &[f64],
+        freqs_hz: &[f64],
+    ) -> crate::biodyn::Result<Vec<crate::biodyn::c64>> {
+        let err = |e: HandError| crate::biodyn::BiodynError::Numerical(e.to_string());
+        let mut p = self.base.clone();
+        for (k, v) in self.keys.iter().zip(x) {
+            p.set(k, *v).map_err(|e| err(e.into()))?;
+        }
+        let model = build_rig(&p, self.variant, &self.files).map_err(err)?;
+        let run = run_rig_at(&p, &model, self.set, freqs_hz).map_err(err)?;
+        Ok(run.impedance.values().to_vec())
+    }
+}
+
+/// Outcome of fitting one variant.
+#[derive(Clone, Debug)]
+pub struct FitOutcome {
+    /// Which variant.
+    pub variant: Variant,
+    /// The fitted parameters (start, fitted, bounds).
+    pub params: Vec<(FitParam, f64, f64)>,
+    /// Error of eqs. 22–23 at the start and at the end (N·s/m).
+    pub err_start: f64,
+    /// Error at the end.
+    pub err: f64,
+    /// R² at the end.
+    pub r2: f64,
+    /// Model evaluations.
+    pub evaluations: usize,
+    /// Whether Nelder–Mead met its tolerances.
+    pub converged: bool,
+    /// Seconds.
+    pub seconds: f64,
+    /// The whole fitted parameter set.
+    pub fitted: HandParams,
+    /// The impedance with the fitted parameters over the rig's sweep.
+    pub impedance: FrequencyResponse,
+}
+
+/// Fits one variant's parameters to measured data (bounded Nelder–Mead of the finger paper's
+/// procedure on eq. 23). The flexible variant reduces its wobbling masses once (or takes them
+/// from the cache) and rescales them for the tissue modulus and density in the loop.
+pub fn fit_variant(
+    p: &HandParams,
+    variant: Variant,
+    cache: &Path,
+    measured: &Measured,
+    keys: Option<&[String]>,
+    max_evals: usize,
+    progress: &(dyn Fn(&str) + Sync),
+) -> Result<FitOutcome, HandError> {
+    let t0 = Instant::now();
+    let items = keys.map(|k| k.to_vec()).unwrap_or_else(default_fit_params);
+    let fps = parse_fit_params(p, &items)?;
+    let files = layout(cache);
+    let template = build_rig(p, variant, &files)?;
+    let set = match variant {
+        Variant::Rigid => ReducedSet::default(),
+        Variant::Flexible => reduce_all(&template, progress)?.0,
+    };
+    let model = RigModel {
+        base: p.clone(),
+        variant,
+        files,
+        set: &set,
+        keys: fps.iter().map(|f| f.key.clone()).collect(),
+    };
+    let start: Vec<f64> = fps.iter().map(|f| p.v(&f.key)).collect();
+    let bounds: Vec<crate::biodyn::fit::Bound> = fps
+        .iter()
+        .map(|f| crate::biodyn::fit::Bound::new(f.lo, f.hi))
+        .collect::<Result<_, _>>()
+        .map_err(|e| HandError::Option(e.to_string()))?;
+    let name = variant.name();
+    let opts = crate::biodyn::fit::FitOptions {
+        nm: crate::biodyn::fit::NelderMeadOptions {
+            max_evals,
+            restarts: 2,
+            progress_every: 100,
+            progress: Some(crate::biodyn::fit::FitProgress(Arc::new(move |n, f| {
+                eprintln!("  {name}: {n} evaluations, error {f:.4} N*s/m");
+            }))),
+            ..Default::default()
+        },
+        band_hz: None,
+    };
+    let r = crate::biodyn::fit::fit_response(&model, &measured.response, &start, &bounds, &opts)
+        .map_err(|e| HandError::Option(format!("fit of the {name} variant: {e}")))?;
+    let mut fitted = p.clone();
+    for (k, v) in fps.iter().zip(&r.params) {
+        fitted.set(&k.key, *v)?;
+    }
+    let final_model = build_rig(&fitted, variant, &model.files)?;
+    let impedance = run_rig(&fitted, &final_model, &set)?.impedance;
+    Ok(FitOutcome {
+        variant,
+        params: fps
+            .into_iter()
+            .zip(start)
+            .zip(r.params.iter().copied())
+            .map(|((f, s), x)| (f, s, x))
+            .collect(),
+        err_start: r.err_start,
+        err: r.err,
+        r2: r.r2,
+        evaluations: r.evaluations,
+        converged: r.converged,
+        seconds: t0.elapsed().as_secs_f64(),
+        fitted,
+        impedance,
+    })
+}
+
+/// One row of the truncation study.
+#[derive(Clone, Debug)]
+pub struct TruncationRow {
+    /// Cutoff (Hz).
+    pub cutoff_hz: f64,
+    /// Fixed-interface modes kept, summed over the wobbling masses.
+    pub modes_kept: usize,
+    /// Per wobbling mass.
+    pub modes_per_body: Vec<(String, usize)>,
+    /// Seconds of the reductions at this cutoff (as recorded in the bodies, cached or not).
+    pub reduction_s: f64,
+    /// Seconds of the sweep (linearisation and FRF).
+    pub sweep_s: f64,
+    /// Largest relative deviation |Z − Z_ref| / |Z_ref| over the band from the highest cutoff.
+    pub max_rel_dev: f64,
+    /// RMS of the relative deviation over the band.
+    pub rms_rel_dev: f64,
+    /// Resonance (impedance-magnitude minimum, Hz).
+    pub resonance_hz: f64,
+    /// The impedance.
+    pub impedance: FrequencyResponse,
+}
+
+/// The modal-truncation study on the finger: the flexible rig at each cutoff (each an
+/// independent reduction, cached), compared with the highest cutoff.
+pub fn truncation_study(
+    p: &HandParams,
+    cache: &Path,
+    cutoffs: &[f64],
+    progress: &(dyn Fn(&str) + Sync),
+) -> Result<Vec<TruncationRow>, HandError> {
+    let mut cs = cutoffs.to_vec();
+    cs.sort_by(|a, b| a.total_cmp(b));
+    cs.dedup();
+    let mut rows = Vec::new();
+    for &c in &cs {
+        let mut q = p.clone();
+        q.set("reduction.cutoff", c)?;
+        progress(&format!("  cutoff {c} Hz"));
+        let run = run_variant(&q, Variant::Flexible, cache, progress)?;
+        let modes: Vec<(String, usize)> = run
+            .reduced
+            .iter()
+            .map(|r| (r.body.clone(), r.modes_kept))
+            .collect();
+        rows.push(TruncationRow {
+            cutoff_hz: c,
+            modes_kept: modes.iter().map(|m| m.1).sum(),
+            modes_per_body: modes,
+            reduction_s: run.reduced.iter().map(|r| r.reduction_s).sum(),
+            sweep_s: run.timing.sweep,
+            max_rel_dev: 0.0,
+            rms_rel_dev: 0.0,
+            resonance_hz: run.resonance_hz,
+            impedance: run.impedance,
+        });
+    }
+    let reference = rows.last().map(|r| r.impedance.clone());
+    if let Some(z_ref) = reference {
+        for r in &mut rows {
+            let devs: Vec<f64> = r
+                .impedance
+                .values()
+                .iter()
+                .zip(z_ref.values())
+                .map(|(a, b)| (a - b).norm() / b.norm())
+                .collect();
+            r.max_rel_dev = devs.iter().cloned().fold(0.0, f64::max);
+            r.rms_rel_dev =
+                (devs.iter().map(|d| d * d).sum::<f64>() / devs.len().max(1) as f64).sqrt();
+        }
+    }
+    Ok(rows)
+}
+
+/// Everything a comparison produced, written by [`write_report`].
+pub struct CompareReport {
+    /// Parameter file and its key count.
+    pub params_source: String,
+    /// Number of parameters.
+    pub parameter_count: usize,
+    /// Damping statement of the flexible wobbling masses.
+    pub damping: String,
+    /// The variant runs (rigid, flexible).
+    pub runs: Vec<VariantRun>,
+    /// Measured data and each variant's (error, R²).
+    pub measured: Option<(Measured, Vec<(Variant, f64, f64)>)>,
+    /// Fits.
+    pub fits: Vec<FitOutcome>,
+    /// Truncation study.
+    pub truncation: Option<Vec<TruncationRow>>,
+    /// Wall time of the whole command (s).
+    pub total_s: f64,
+}
+
+impl CompareReport {
+    /// An empty report for a parameter set.
+    pub fn new(p: &HandParams) -> Self {
+        CompareReport {
+            params_source: p.source().to_string(),
+            parameter_count: p.len(),
+            damping: format!(
+                "flexible wobbling masses: constant modal damping ratio {} on every elastic mode (tissue.damping_ratio); both variants: the same bushings, joint torques, coupling and contact damping",
+                p.v("tissue.damping_ratio")
+            ),
+            runs: Vec::new(),
+            measured: None,
+            fits: Vec::new(),
+            truncation: None,
+            total_s: 0.0,
+        }
+    }
+
+    /// Adds a variant run.
+    pub fn add(&mut self, run: VariantRun) {
+        self.runs.push(run);
+    }
+
+    /// Sets the measured data and computes each run's error metrics.
+    pub fn set_measured(&mut self, m: &Measured) -> Result<(), HandError> {
+        let mut e = Vec::new();
+        for r in &self.runs {
+            let (err, r2) = metrics(&r.impedance, m)?;
+            e.push((r.variant, err, r2));
+        }
+        self.measured = Some((m.clone(), e));
+        Ok(())
+    }
+
+    /// Adds a fit.
+    pub fn add_fit(&mut self, f: FitOutcome) {
+        self.fits.push(f);
+    }
+
+    /// Sets the truncation study.
+    pub fn set_truncation(&mut self, rows: Vec<TruncationRow>) {
+        self.truncation = Some(rows);
+    }
+
+    fn run(&self, v: Variant) -> Option<&VariantRun> {
+        self.runs.iter().find(|r| r.variant == v)
+    }
+
+    /// One line: the resonances and the finger mass.
+    pub fn headline(&self) -> String {
+        let res = |v| self.run(v).map_or(f64::NAN, |r| r.resonance_hz);
+        let mass = self.runs.first().map_or(f64::NAN, |r| r.finger_mass_kg);
+        format!(
+            "resonance (impedance minimum): rigid {} Hz, flexible {} Hz; finger mass {:.1} g",
+            res(Variant::Rigid),
+            res(Variant::Flexible),
+            1e3 * mass
+        )
+    }
+
+    /// The summary JSON.
+    pub fn summary(&self) -> serde_json::Value {
+        use serde_json::{Map, Value, json};
+        let per = |f: &dyn Fn(&VariantRun) -> Value| -> Value {
+            let mut m = Map::new();
+            for r in &self.runs {
+                m.insert(r.variant.name().into(), f(r));
+            }
+            Value::Object(m)
+        };
+        let mut modes = Map::new();
+        let mut wms = Vec::new();
+        if let Some(r) = self.run(Variant::Flexible) {
+            for w in &r.reduced {
+                modes.insert(w.body.clone(), json!(w.modes_kept));
+                wms.push(json!(w));
+            }
+        }
+        let stage = |f: &dyn Fn(&StageTimes) -> f64| per(&|r| json!(f(&r.timing)));
+        let mut s = json!({
+            "params": self.params_source,
+            "parameter_count": self.parameter_count,
+            "bodies": per(&|r| json!(r.bodies)),
+            "dofs": per(&|r| json!(r.dofs)),
+            "modes_kept": Value::Object(modes),
+            "wobbling_masses": wms,
+            "resonance_hz": per(&|r| json!(r.resonance_hz)),
+            "finger_mass_kg": self.runs.first().map(|r| r.finger_mass_kg),
+            "damping": self.damping,
+            "statics": per(&|r| json!({
+                "residual": r.statics_residual,
+                "iterations": r.statics_iterations,
+                "contacts": r.contact_forces.iter().map(|(n, d, f)| json!({"name": n, "penetration_m": d, "force_n": f})).collect::<Vec<_>>(),
+            })),
+            "timing_s": {
+                "meshing": stage(&|t| t.meshing),
+                "reduction": stage(&|t| t.reduction),
+                "build": stage(&|t| t.build),
+                "statics": stage(&|t| t.statics),
+                "sweep": stage(&|t| t.sweep),
+                "total": self.total_s,
+            },
+        });
+        if let Some((m, e)) = &self.measured {
+            let mut errs = Map::new();
+            for (v, err, r2) in e {
+                errs.insert(v.name().into(), json!({"error_eq23": err, "r_squared": r2}));
+            }
+            s["data"] = json!(m.path.display().to_string());
+            s["errors"] = Value::Object(errs);
+        }
+        if !self.fits.is_empty() {
+            let mut f = Map::new();
+            for fit in &self.fits {
+                f.insert(
+                    fit.variant.name().into(),
+                    json!({
+                        "parameters": fit.params.iter().map(|(p, s, x)| json!({"key": p.key, "start": s, "fitted": x, "bounds": [p.lo, p.hi]})).collect::<Vec<_>>(),
+                        "error_start": fit.err_start,
+                        "error": fit.err,
+                        "r_squared": fit.r2,
+                        "evaluations": fit.evaluations,
+                        "converged": fit.converged,
+                        "seconds": fit.seconds,
+                        "file": format!("fitted-{}.toml", fit.variant.name()),
+                    }),
+                );
+            }
+            s["fit"] = Value::Object(f);
+        }
+        if let Some(rows) = &self.truncation {
+            s["truncation"] = json!(rows.iter().map(|r| json!({
+                "cutoff_hz": r.cutoff_hz,
+                "modes_kept": r.modes_kept,
+                "modes_per_body": r.modes_per_body.iter().map(|(b, n)| json!({"body": b, "modes": n})).collect::<Vec<_>>(),
+                "reduction_s": r.reduction_s,
+                "sweep_s": r.sweep_s,
+                "max_rel_dev": r.max_rel_dev,
+                "rms_rel_dev": r.rms_rel_dev,
+                "resonance_hz": r.resonance_hz,
+            })).collect::<Vec<_>>());
+        }
+        s
+    }
+}
+
+/// Writes `impedance.csv`, `impedance.svg`, `impedance.png`, `summary.json` (last) and, when
+/// present, `fitted-<variant>.toml`, `truncation.csv`, `truncation.svg`, `truncation.png`
+/// into `dir` (atomically each). Returns the files written.
+pub fn write_report(dir: &Path, r: &CompareReport) -> Result<Vec<PathBuf>, HandError> {
+    let mut files = Vec::new();
+    let (rigid, flex) = match (r.run(Variant::Rigid), r.run(Variant::Flexible)) {
+        (Some(a), Some(b)) => (a, b),
+        _ => return Err(HandError::Option("the report needs both variants".into())),
+    };
+    let csv = dir.join("impedance.csv");
+    let (zr, zf) = (&rigid.impedance, &flex.impedance);
+    if zr.freqs_hz() != zf.freqs_hz() {
+        return Err(HandError::Option(
+            "the variants were swept on different frequencies".into(),
+        ));
+    }
+    let (mr, pr, mf, pf) = (
+        zr.magnitude(),
+        zr.phase_deg(),
+        zf.magnitude(),
+        zf.phase_deg(),
+    );
+    crate::io::write_atomic(&csv, |w| {
+        writeln!(
+            w,
+            "freq_hz,rigid_mag,rigid_phase_deg,flexible_mag,flexible_phase_deg"
+        )?;
+        for (i, f) in zr.freqs_hz().iter().enumerate() {
+            writeln!(w, "{f},{},{},{},{}", mr[i], pr[i], mf[i], pf[i])?;
+        }
+        Ok(())
+    })?;
+    files.push(csv);
+    let mut curves: Vec<(String, &FrequencyResponse)> = vec![
+        (format!("rigid (resonance {} Hz)", rigid.resonance_hz), zr),
+        (format!("flexible (resonance {} Hz)", flex.resonance_hz), zf),
+    ];
+    for fit in &r.fits {
+        curves.push((format!("{} fitted", fit.variant.name()), &fit.impedance));
+    }
+    let named: Vec<(&str, &FrequencyResponse)> =
+        curves.iter().map(|(n, z)| (n.as_str(), *z)).collect();
+    let band = r.measured.as_ref().and_then(|(m, _)| {
+        m.band.clone().or_else(|| {
+            Some(crate::biodyn::plot::MeasuredBand {
+                freqs_hz: m.response.freqs_hz().to_vec(),
+                mag: [
+                    m.response.magnitude(),
+                    m.response.magnitude(),
+                    m.response.magnitude(),
+                ],
+                phase_deg: [
+                    m.response.phase_deg(),
+                    m.response.phase_deg(),
+                    m.response.phase_deg(),
+                ],
+            })
+        })
+    });
+    let (svg, png) = (dir.join("impedance.svg"), dir.join("impedance.png"));
+    crate::biodyn::plot::plot_comparison(
+        Some(&svg),
+        Some(&png),
+        "middle finger on the 40 mm handle: mechanical impedance at the handle",
+        &named,
+        band.as_ref(),
+    )
+    .map_err(|e| HandError::Option(e.to_string()))?;
+    files.push(svg);
+    files.push(png);
+    for fit in &r.fits {
+        let path = dir.join(format!("fitted-{}.toml", fit.variant.name()));
+        let header = format!(
+            "Fitted by `modalflex compare --fit` ({} variant) to {}: error {:.4} -> {:.4} N*s/m (eq. 23), R^2 {:.4}, {} evaluations.",
+            fit.variant.name(),
+            r.measured
+                .as_ref()
+                .map_or(String::new(), |(m, _)| m.path.display().to_string()),
+            fit.err_start,
+            fit.err,
+            fit.r2,
+            fit.evaluations
+        );
+        crate::io::write_string_atomic(&path, &fit.fitted.to_toml(&header))?;
+        files.push(path);
+    }
+    if let Some(rows) = &r.truncation {
+        let path = dir.join("truncation.csv");
+        crate::io::write_atomic(&path, |w| {
+            writeln!(
+                w,
+                "cutoff_hz,modes_kept,reduction_s,sweep_s,max_rel_dev,rms_rel_dev,resonance_hz"
+            )?;
+            for t in rows {
+                writeln!(
+                    w,
+                    "{},{},{},{},{},{},{}",
+                    t.cutoff_hz,
+                    t.modes_kept,
+                    t.reduction_s,
+                    t.sweep_s,
+                    t.max_rel_dev,
+                    t.rms_rel_dev,
+                    t.resonance_hz
+                )?;
+            }
+            Ok(())
+        })?;
+        files.push(path);
+        let names: Vec<String> = rows
+            .iter()
+            .map(|t| {
+                format!(
+                    "{} Hz ({} modes, max dev {:.2} %)",
+                    t.cutoff_hz,
+                    t.modes_kept,
+                    100.0 * t.max_rel_dev
+                )
+            })
+            .collect();
+        let curves: Vec<(&str, &FrequencyResponse)> = names
+            .iter()
+            .zip(rows)
+            .map(|(n, t)| (n.as_str(), &t.impedance))
+            .collect();
+        let (svg, png) = (dir.join("truncation.svg"), dir.join("truncation.png"));
+        crate::biodyn::plot::plot_comparison(
+            Some(&svg),
+            Some(&png),
+            "flexible middle finger: impedance at each mode cutoff",
+            &curves,
+            None,
+        )
+        .map_err(|e| HandError::Option(e.to_string()))?;
+        files.push(svg);
+        files.push(png);
+    }
+    let summary = dir.join("summary.json");
+    let text =
+        serde_json::to_string_pretty(&r.summary()).map_err(|e| HandError::Option(e.to_string()))?;
+    crate::io::write_string_atomic(&summary, &(text + "\n"))?;
+    files.push(summary);
+    Ok(files)
+}
+
+/// A size measure of a mesh recipe (bigger = longer reduction), to start the big ones first.
+fn recipe_size(r: &super::build::MeshRecipe) -> u64 {
+    match r {
+        super::build::MeshRecipe::Tube(t) => {
+            ((t.outer_diameter * t.outer_diameter - t.inner_diameter * t.inner_diameter) * t.length
+                / t.size.powi(3)
+                * 1e3) as u64
+        }
+        super::build::MeshRecipe::Block(b) => {
+            (b.outer.lx * b.outer.ly * b.outer.lz / b.outer.size.powi(3) * 1e3) as u64
+        }
+    }
 }

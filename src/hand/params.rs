@@ -474,6 +474,9 @@ pub struct HandParams {
     values: BTreeMap<String, f64>,
     /// Where the parameters came from (file path or `<built-in defaults>`), for messages.
     source: String,
+    /// The TOML text the parameters were read from (kept to write changed values back with
+    /// every comment and source citation in place).
+    text: String,
 }
 
 impl HandParams {
@@ -563,6 +566,7 @@ impl HandParams {
         let params = HandParams {
             values,
             source: origin.to_string(),
+            text: text.to_string(),
         };
         params.check_consistency()?;
         Ok(params)
@@ -571,6 +575,44 @@ impl HandParams {
     /// Where the parameters came from.
     pub fn source(&self) -> &str {
         &self.source
+    }
+
+    /// The parameter file text with the current values: the text the parameters were read
+    /// from, each changed value rewritten on its own line (comments and citations kept), with
+    /// `header` (comment lines) prepended. Reading it back gives these parameters exactly.
+    pub fn to_toml(&self, header: &str) -> String {
+        let original = HandParams::from_toml_str(&self.text, &self.source).ok();
+        let lines = key_lines(&self.text);
+        let mut changed: BTreeMap<usize, (&str, f64)> = BTreeMap::new();
+        for (k, v) in &self.values {
+            let same = original
+                .as_ref()
+                .and_then(|o| o.values.get(k))
+                .is_some_and(|o| o.to_bits() == v.to_bits());
+            if !same && let Some(&l) = lines.get(k) {
+                changed.insert(l, (k.rsplit('.').next().unwrap_or(k), *v));
+            }
+        }
+        let mut out = String::new();
+        for l in header.lines() {
+            out.push_str(&format!("# {l}\n"));
+        }
+        for (i, line) in self.text.lines().enumerate() {
+            match changed.get(&(i + 1)) {
+                Some((leaf, v)) => {
+                    let comment = line.find('#').map(|c| &line[c..]).unwrap_or("");
+                    // `{:?}` prints the shortest representation that reads back exactly.
+                    out.push_str(
+                        &format!("{leaf} = {v:?}    {comment}")
+                            .trim_end()
+                            .to_string(),
+                    );
+                }
+                None => out.push_str(line),
+            }
+            out.push('\n');
+        }
+        out
     }
 
     /// The value of a parameter (SI; angles in degrees).

@@ -376,7 +376,22 @@ pub fn reduce_bundle(
         source: dir.display().to_string(),
         ..Default::default()
     };
-    prov.key_sha256 = reduction_key(&prov.mesh_sha256, None, &itfs, opts.max_freq_hz, opts.keep_shapes);
+    prov.key_sha256 = reduction_key(
+        &prov.mesh_sha256,
+        None,
+        &itfs,
+        opts.max_freq_hz,
+        opts.keep_shapes,
+    );
     prov.created_by = format!("modalflex {}", env!("CARGO_PKG_VERSION"));
-    reduce_matrices(b.k.as_ref(), b.m.as_ref(), b.nodes.clone(), itfs, None, None, prov, opts)
+    reduce_matrices(
+        b.k.as_ref(),
+        b.m.as_ref(),
+        b.nodes.clone(),
+        itfs,
+        None,
+        None,
+        prov,
+        opts,
+    )
 }

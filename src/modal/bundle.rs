@@ -74,14 +74,22 @@ fn read_mtx(path: &Path, n: usize) -> Result<SparseColMat<usize, f64>, BundleErr
             source: std::io::Error::new(std::io::ErrorKind::NotFound, "file not found"),
         });
     }
-    let tri: sprs::TriMat<f64> = sprs::io::read_matrix_market(path)
-        .map_err(|e| format_err(path, None, format!("not a real coordinate Matrix Market file: {e}")))?;
+    let tri: sprs::TriMat<f64> = sprs::io::read_matrix_market(path).map_err(|e| {
+        format_err(
+            path,
+            None,
+            format!("not a real coordinate Matrix Market file: {e}"),
+        )
+    })?;
     let (r, c) = tri.shape();
     if r != n || c != n {
         return Err(format_err(
             path,
             None,
-            format!("the matrix is {r}x{c}, but nodes.csv gives {} nodes = {n} DOFs", n / 3),
+            format!(
+                "the matrix is {r}x{c}, but nodes.csv gives {} nodes = {n} DOFs",
+                n / 3
+            ),
         ));
     }
     let trips: Vec<Triplet<usize, usize, f64>> = tri
@@ -89,7 +97,11 @@ fn read_mtx(path: &Path, n: usize) -> Result<SparseColMat<usize, f64>, BundleErr
         .map(|(v, (i, j))| Triplet::new(i, j, *v))
         .collect();
     if let Some(t) = trips.iter().find(|t| !t.val.is_finite()) {
-        return Err(format_err(path, None, format!("entry ({}, {}) is not finite", t.row + 1, t.col + 1)));
+        return Err(format_err(
+            path,
+            None,
+            format!("entry ({}, {}) is not finite", t.row + 1, t.col + 1),
+        ));
     }
     let a = SparseColMat::try_new_from_triplets(n, n, &trips)
         .map_err(|e| format_err(path, None, format!("cannot build the sparse matrix: {e:?}")))?;
@@ -99,8 +111,12 @@ fn read_mtx(path: &Path, n: usize) -> Result<SparseColMat<usize, f64>, BundleErr
 
 fn check_symmetric(a: SparseColMatRef<'_, usize, f64>, path: &Path) -> Result<(), BundleError> {
     let scale = a.val().iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let t = a.transpose().to_col_major().map_err(|e| format_err(path, None, format!("{e:?}")))?;
-    let d = faer::sparse::ops::sub(a, t.as_ref()).map_err(|e| format_err(path, None, format!("{e:?}")))?;
+    let t = a
+        .transpose()
+        .to_col_major()
+        .map_err(|e| format_err(path, None, format!("{e:?}")))?;
+    let d = faer::sparse::ops::sub(a, t.as_ref())
+        .map_err(|e| format_err(path, None, format!("{e:?}")))?;
     let worst = d.val().iter().fold(0.0f64, |m, v| m.max(v.abs()));
     if worst > 1e-10 * scale {
         return Err(format_err(
@@ -120,8 +136,20 @@ fn read_nodes(path: &Path) -> Result<Vec<[f64; 3]>, BundleError> {
     let mut lines = text.lines().enumerate();
     match lines.next() {
         Some((_, h)) if h.trim().replace(' ', "") == "x,y,z" => {}
-        Some((_, h)) => return Err(format_err(path, Some(1), format!("header must be `x,y,z`, found `{h}`"))),
-        None => return Err(format_err(path, Some(1), "empty file; header `x,y,z` expected")),
+        Some((_, h)) => {
+            return Err(format_err(
+                path,
+                Some(1),
+                format!("header must be `x,y,z`, found `{h}`"),
+            ));
+        }
+        None => {
+            return Err(format_err(
+                path,
+                Some(1),
+                "empty file; header `x,y,z` expected",
+            ));
+        }
     }
     let mut nodes = Vec::new();
     for (i, line) in lines {
@@ -130,8 +158,16 @@ fn read_nodes(path: &Path) -> Result<Vec<[f64; 3]>, BundleError> {
         }
         let v: Result<Vec<f64>, _> = line.split(',').map(|t| t.trim().parse::<f64>()).collect();
         match v {
-            Ok(v) if v.len() == 3 && v.iter().all(|x| x.is_finite()) => nodes.push([v[0], v[1], v[2]]),
-            _ => return Err(format_err(path, Some(i + 1), format!("expected three finite numbers x,y,z (m), found `{line}`"))),
+            Ok(v) if v.len() == 3 && v.iter().all(|x| x.is_finite()) => {
+                nodes.push([v[0], v[1], v[2]])
+            }
+            _ => {
+                return Err(format_err(
+                    path,
+                    Some(i + 1),
+                    format!("expected three finite numbers x,y,z (m), found `{line}`"),
+                ));
+            }
         }
     }
     if nodes.is_empty() {
@@ -151,11 +187,19 @@ fn read_set(path: &Path, n_nodes: usize) -> Result<Vec<usize>, BundleError> {
         if t.is_empty() || t.starts_with('#') {
             continue;
         }
-        let n: usize = t
-            .parse()
-            .map_err(|_| format_err(path, Some(i + 1), format!("`{t}` is not a zero-based node index")))?;
+        let n: usize = t.parse().map_err(|_| {
+            format_err(
+                path,
+                Some(i + 1),
+                format!("`{t}` is not a zero-based node index"),
+            )
+        })?;
         if n >= n_nodes {
-            return Err(format_err(path, Some(i + 1), format!("node {n} does not exist (nodes.csv has {n_nodes} nodes)")));
+            return Err(format_err(
+                path,
+                Some(i + 1),
+                format!("node {n} does not exist (nodes.csv has {n_nodes} nodes)"),
+            ));
         }
         out.push(n);
     }
@@ -185,7 +229,10 @@ pub fn read_bundle(dir: &Path) -> Result<Bundle, BundleError> {
             .collect();
         files.sort();
         for f in files {
-            let name = f.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let name = f
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_default();
             sets.insert(name, read_set(&f, nodes.len())?);
             hasher_input.push(f);
         }
@@ -200,7 +247,13 @@ pub fn read_bundle(dir: &Path) -> Result<Bundle, BundleError> {
         h.update(&bytes);
     }
     let sha256 = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
-    Ok(Bundle { k, m, nodes, sets, sha256 })
+    Ok(Bundle {
+        k,
+        m,
+        nodes,
+        sets,
+        sha256,
+    })
 }
 
 /// Writes `nodes.csv` and `sets/NAME.txt` (every node set of the mesh) into `dir`: with the

@@ -58,28 +58,43 @@ pub const DIRECTIONS: [&str; 6] = ["x", "y", "z", "rx", "ry", "rz"];
 
 /// Parses `NAME:DIR` into a boundary coordinate (6 · interface + direction).
 pub fn parse_dof(interfaces: &[InterfaceInfo], text: &str) -> Result<usize, FrfError> {
-    let (name, dir) = text
-        .rsplit_once(':')
-        .ok_or_else(|| FrfError::Invalid(format!("`{text}`: expected NAME:DIR with DIR one of x y z rx ry rz")))?;
-    let k = interfaces.iter().position(|i| i.name == name).ok_or_else(|| {
-        let names: Vec<&str> = interfaces.iter().map(|i| i.name.as_str()).collect();
-        FrfError::Invalid(format!("`{text}`: no interface `{name}`; the body has {}", names.join(", ")))
+    let (name, dir) = text.rsplit_once(':').ok_or_else(|| {
+        FrfError::Invalid(format!(
+            "`{text}`: expected NAME:DIR with DIR one of x y z rx ry rz"
+        ))
     })?;
-    let d = DIRECTIONS
+    let k = interfaces
         .iter()
-        .position(|&d| d == dir)
-        .ok_or_else(|| FrfError::Invalid(format!("`{text}`: unknown direction `{dir}` (x y z rx ry rz)")))?;
+        .position(|i| i.name == name)
+        .ok_or_else(|| {
+            let names: Vec<&str> = interfaces.iter().map(|i| i.name.as_str()).collect();
+            FrfError::Invalid(format!(
+                "`{text}`: no interface `{name}`; the body has {}",
+                names.join(", ")
+            ))
+        })?;
+    let d = DIRECTIONS.iter().position(|&d| d == dir).ok_or_else(|| {
+        FrfError::Invalid(format!(
+            "`{text}`: unknown direction `{dir}` (x y z rx ry rz)"
+        ))
+    })?;
     Ok(6 * k + d)
 }
 
 /// Indices of interfaces named in `names`.
-pub fn interface_indices(interfaces: &[InterfaceInfo], names: &[String]) -> Result<Vec<usize>, FrfError> {
+pub fn interface_indices(
+    interfaces: &[InterfaceInfo],
+    names: &[String],
+) -> Result<Vec<usize>, FrfError> {
     names
         .iter()
         .map(|n| {
             interfaces.iter().position(|i| &i.name == n).ok_or_else(|| {
                 let all: Vec<&str> = interfaces.iter().map(|i| i.name.as_str()).collect();
-                FrfError::Invalid(format!("no interface `{n}` to hold; the body has {}", all.join(", ")))
+                FrfError::Invalid(format!(
+                    "no interface `{n}` to hold; the body has {}",
+                    all.join(", ")
+                ))
             })
         })
         .collect()
@@ -88,7 +103,9 @@ pub fn interface_indices(interfaces: &[InterfaceInfo], names: &[String]) -> Resu
 fn check_dofs(n_interfaces: usize, fixed: &[usize], dofs: &[usize]) -> Result<(), FrfError> {
     for &d in dofs {
         if d >= 6 * n_interfaces {
-            return Err(FrfError::Invalid(format!("DOF {d} is not an interface DOF")));
+            return Err(FrfError::Invalid(format!(
+                "DOF {d} is not an interface DOF"
+            )));
         }
         if fixed.contains(&(d / 6)) {
             return Err(FrfError::Invalid(format!(
@@ -112,7 +129,9 @@ pub fn reduced_receptance(
     freqs_hz: &[f64],
     damping: &Damping,
 ) -> Result<Vec<Mat<c64>>, FrfError> {
-    damping.validate().map_err(|e| FrfError::Damping(e.to_string()))?;
+    damping
+        .validate()
+        .map_err(|e| FrfError::Damping(e.to_string()))?;
     check_dofs(body.interfaces().len(), fixed, dofs)?;
     let eta = damping.loss_factor().unwrap_or(0.0);
     let diagonal = |lambda: &[f64], coef: &[f64], xs: &Mat<f64>| -> Vec<Mat<c64>> {
@@ -142,14 +161,19 @@ pub fn reduced_receptance(
         return Ok(diagonal(body.orthonormal_eigenvalues(), &coef, &xs));
     }
     let nr = body.n_coordinates();
-    let free: Vec<usize> = (0..nr).filter(|&c| c >= body.n_boundary() || !fixed.contains(&(c / 6))).collect();
+    let free: Vec<usize> = (0..nr)
+        .filter(|&c| c >= body.n_boundary() || !fixed.contains(&(c / 6)))
+        .collect();
     let pos = |d: usize| free.iter().position(|&c| c == d).unwrap_or(0);
-    let sl = |a: faer::MatRef<'_, f64>| Mat::<f64>::from_fn(free.len(), free.len(), |i, j| a[(free[i], free[j])]);
+    let sl = |a: faer::MatRef<'_, f64>| {
+        Mat::<f64>::from_fn(free.len(), free.len(), |i, j| a[(free[i], free[j])])
+    };
     let ks = sl(body.stiffness_matrix());
     let ms = sl(body.mass_matrix());
     match damping {
         Damping::LossFactor { .. } | Damping::Rayleigh { .. } => {
-            let (lambda, x) = dense_generalized_eigen(ks.as_ref(), ms.as_ref()).map_err(|e| FrfError::Invalid(e.to_string()))?;
+            let (lambda, x) = dense_generalized_eigen(ks.as_ref(), ms.as_ref())
+                .map_err(|e| FrfError::Invalid(e.to_string()))?;
             let coef = damping.coefficients(&lambda, 0);
             let xs = Mat::<f64>::from_fn(dofs.len(), x.ncols(), |i, k| x[(pos(dofs[i]), k)]);
             Ok(diagonal(&lambda, &coef, &xs))
@@ -165,12 +189,20 @@ pub fn reduced_receptance(
                 .par_iter()
                 .map(|&f| {
                     let w = 2.0 * std::f64::consts::PI * f;
-                    let z = Mat::<c64>::from_fn(n, n, |i, j| c64::new(ks[(i, j)] - w * w * ms[(i, j)], w * cs[(i, j)]));
+                    let z = Mat::<c64>::from_fn(n, n, |i, j| {
+                        c64::new(ks[(i, j)] - w * w * ms[(i, j)], w * cs[(i, j)])
+                    });
                     let rhs = Mat::<c64>::from_fn(n, dofs.len(), |i, j| {
-                        if i == pos(dofs[j]) { c64::new(1.0, 0.0) } else { c64::new(0.0, 0.0) }
+                        if i == pos(dofs[j]) {
+                            c64::new(1.0, 0.0)
+                        } else {
+                            c64::new(0.0, 0.0)
+                        }
                     });
                     let x = z.partial_piv_lu().solve(&rhs);
-                    Ok(Mat::<c64>::from_fn(dofs.len(), dofs.len(), |i, j| x[(pos(dofs[i]), j)]))
+                    Ok(Mat::<c64>::from_fn(dofs.len(), dofs.len(), |i, j| {
+                        x[(pos(dofs[i]), j)]
+                    }))
                 })
                 .collect()
         }
@@ -207,7 +239,12 @@ impl FullModel {
     }
 
     /// The spidered K̂ and M̂ (for eigen solutions of the unreduced model).
-    pub fn matrices(&self) -> (SparseColMatRef<'_, usize, f64>, SparseColMatRef<'_, usize, f64>) {
+    pub fn matrices(
+        &self,
+    ) -> (
+        SparseColMatRef<'_, usize, f64>,
+        SparseColMatRef<'_, usize, f64>,
+    ) {
         (self.k.as_ref(), self.m.as_ref())
     }
 
@@ -218,9 +255,20 @@ impl FullModel {
 
     /// K̂ and M̂ with the DOFs of the interfaces in `fixed` removed, and the index of each
     /// remaining DOF.
-    pub fn held(&self, fixed: &[usize]) -> Result<(SparseColMat<usize, f64>, SparseColMat<usize, f64>, Vec<usize>), FrfError> {
+    pub fn held(
+        &self,
+        fixed: &[usize],
+    ) -> Result<
+        (
+            SparseColMat<usize, f64>,
+            SparseColMat<usize, f64>,
+            Vec<usize>,
+        ),
+        FrfError,
+    > {
         let n = self.k.nrows();
-        let removed = |g: usize| g >= self.n_interior && fixed.contains(&((g - self.n_interior) / 6));
+        let removed =
+            |g: usize| g >= self.n_interior && fixed.contains(&((g - self.n_interior) / 6));
         let mut map = vec![usize::MAX; n];
         let mut keep = Vec::new();
         for g in 0..n {
@@ -251,7 +299,11 @@ impl FullModel {
         }
         let nk = keep.len();
         let sym = SymbolicSparseColMat::new_checked(nk, nk, col_ptr, None, rows);
-        Ok((SparseColMat::new(sym.clone(), kv), SparseColMat::new(sym, mv), map))
+        Ok((
+            SparseColMat::new(sym.clone(), kv),
+            SparseColMat::new(sym, mv),
+            map,
+        ))
     }
 
     /// Receptance matrices (dofs × dofs) per frequency with the interfaces in `fixed` held.
@@ -263,7 +315,9 @@ impl FullModel {
         freqs_hz: &[f64],
         damping: &Damping,
     ) -> Result<Vec<Mat<c64>>, FrfError> {
-        damping.validate().map_err(|e| FrfError::Damping(e.to_string()))?;
+        damping
+            .validate()
+            .map_err(|e| FrfError::Damping(e.to_string()))?;
         check_dofs(self.n_interfaces, fixed, dofs)?;
         let (eta, alpha, beta) = match damping {
             Damping::LossFactor { eta } => (*eta, 0.0, 0.0),
@@ -283,14 +337,21 @@ impl FullModel {
                 .val()
                 .iter()
                 .zip(m.val())
-                .map(|(&kk, &mm)| c64::new(kk - w * w * mm, eta * kk + w * (alpha * mm + beta * kk)))
+                .map(|(&kk, &mm)| {
+                    c64::new(kk - w * w * mm, eta * kk + w * (alpha * mm + beta * kk))
+                })
                 .collect();
-            let sym = k.symbolic().to_owned().map_err(|e| FrfError::Invalid(format!("{e:?}")))?;
+            let sym = k
+                .symbolic()
+                .to_owned()
+                .map_err(|e| FrfError::Invalid(format!("{e:?}")))?;
             Ok(SparseColMat::new(sym, vals))
         };
-        let symbolic = factorize_symbolic_lu(k.symbolic(), Default::default()).map_err(|e| FrfError::Factor {
-            freq_hz: f64::NAN,
-            reason: format!("symbolic LU: {e:?}"),
+        let symbolic = factorize_symbolic_lu(k.symbolic(), Default::default()).map_err(|e| {
+            FrfError::Factor {
+                freq_hz: f64::NAN,
+                reason: format!("symbolic LU: {e:?}"),
+            }
         })?;
         let n = k.nrows();
         // One frequency per rayon task, each factorisation sequential (nested parallelism
@@ -306,7 +367,13 @@ impl FullModel {
                     .or(symbolic.solve_in_place_scratch::<c64>(rows.len(), par)),
             );
             let lu = symbolic
-                .factorize_numeric_lu(&mut numeric, z.as_ref(), par, MemStack::new(&mut mem), Default::default())
+                .factorize_numeric_lu(
+                    &mut numeric,
+                    z.as_ref(),
+                    par,
+                    MemStack::new(&mut mem),
+                    Default::default(),
+                )
                 .map_err(|e| FrfError::Factor {
                     freq_hz: f,
                     reason: format!("{e:?}"),
@@ -317,10 +384,16 @@ impl FullModel {
             }
             lu.solve_in_place_with_conj(Conj::No, rhs.as_mut(), par, MemStack::new(&mut mem));
             let out = Mat::<c64>::from_fn(rows.len(), rows.len(), |i, j| rhs[(rows[i], j)]);
-            if out.col_iter().flat_map(|c| c.iter().copied().collect::<Vec<_>>()).any(|v| !(v.re.is_finite() && v.im.is_finite())) {
+            if out
+                .col_iter()
+                .flat_map(|c| c.iter().copied().collect::<Vec<_>>())
+                .any(|v| !(v.re.is_finite() && v.im.is_finite()))
+            {
                 return Err(FrfError::Factor {
                     freq_hz: f,
-                    reason: "singular dynamic stiffness (undamped resonance or a free body at 0 Hz)".into(),
+                    reason:
+                        "singular dynamic stiffness (undamped resonance or a free body at 0 Hz)"
+                            .into(),
                 });
             }
             Ok(out)

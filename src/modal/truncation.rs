@@ -128,23 +128,38 @@ fn body_frequencies(body: &ReducedBody, fixed: &[usize]) -> Result<Vec<f64>, Tru
     let free: Vec<usize> = (0..body.n_coordinates())
         .filter(|&c| c >= body.n_boundary() || !fixed.contains(&(c / 6)))
         .collect();
-    let sl = |a: faer::MatRef<'_, f64>| Mat::<f64>::from_fn(free.len(), free.len(), |i, j| a[(free[i], free[j])]);
-    let (l, _) = dense_generalized_eigen(sl(body.stiffness_matrix()).as_ref(), sl(body.mass_matrix()).as_ref())
-        .map_err(|e| TruncationError::Invalid(e.to_string()))?;
+    let sl = |a: faer::MatRef<'_, f64>| {
+        Mat::<f64>::from_fn(free.len(), free.len(), |i, j| a[(free[i], free[j])])
+    };
+    let (l, _) = dense_generalized_eigen(
+        sl(body.stiffness_matrix()).as_ref(),
+        sl(body.mass_matrix()).as_ref(),
+    )
+    .map_err(|e| TruncationError::Invalid(e.to_string()))?;
     Ok(l.iter().map(|&x| lambda_to_hz(x)).collect())
 }
 
 /// Runs the study.
 pub fn run(setup: &TruncationSetup<'_>) -> Result<TruncationStudy, TruncationError> {
     let cut = &setup.cutoffs_hz;
-    if cut.is_empty() || cut.iter().any(|c| !(c.is_finite() && *c > 0.0)) || cut.windows(2).any(|w| w[0] >= w[1]) {
-        return Err(TruncationError::Invalid(format!("cutoffs must be positive and ascending, got {cut:?}")));
+    if cut.is_empty()
+        || cut.iter().any(|c| !(c.is_finite() && *c > 0.0))
+        || cut.windows(2).any(|w| w[0] >= w[1])
+    {
+        return Err(TruncationError::Invalid(format!(
+            "cutoffs must be positive and ascending, got {cut:?}"
+        )));
     }
     if setup.freqs_hz.is_empty() {
         return Err(TruncationError::Invalid("no frequencies".into()));
     }
     let mesh = setup.mesh;
-    let itfs = interface::resolve(&SetSource::from_mesh(mesh), &setup.patches, &setup.interfaces).map_err(BuildError::from)?;
+    let itfs = interface::resolve(
+        &SetSource::from_mesh(mesh),
+        &setup.patches,
+        &setup.interfaces,
+    )
+    .map_err(BuildError::from)?;
     let fixed = frf::interface_indices(&itfs, &setup.fixed)?;
     let t = Instant::now();
     let (k, m) = AssemblyPlan::new(mesh, &DofMap::all_free(mesh.n_nodes()))
@@ -152,9 +167,21 @@ pub fn run(setup: &TruncationSetup<'_>) -> Result<TruncationStudy, TruncationErr
         .map_err(BuildError::from)?;
     let assemble_s = t.elapsed().as_secs_f64();
     let full = FullModel::new(k.as_ref(), m.as_ref(), mesh.nodes(), &itfs)?;
-    let dofs: Vec<usize> = (0..6 * itfs.len()).filter(|d| !fixed.contains(&(d / 6))).collect();
-    let dof_names: Vec<String> = dofs.iter().map(|&d| format!("{}:{}", itfs[d / 6].name, frf::DIRECTIONS[d % 6])).collect();
-    say(&setup.eigen, &format!("full model: {} DOFs; FRF at {} frequencies (one sparse complex LU each)", full.n_dofs(), setup.freqs_hz.len()));
+    let dofs: Vec<usize> = (0..6 * itfs.len())
+        .filter(|d| !fixed.contains(&(d / 6)))
+        .collect();
+    let dof_names: Vec<String> = dofs
+        .iter()
+        .map(|&d| format!("{}:{}", itfs[d / 6].name, frf::DIRECTIONS[d % 6]))
+        .collect();
+    say(
+        &setup.eigen,
+        &format!(
+            "full model: {} DOFs; FRF at {} frequencies (one sparse complex LU each)",
+            full.n_dofs(),
+            setup.freqs_hz.len()
+        ),
+    );
     let t = Instant::now();
     let hf = full.receptance(&fixed, &dofs, &setup.freqs_hz, &setup.damping)?;
     let full_frf_s = t.elapsed().as_secs_f64();
@@ -162,17 +189,34 @@ pub fn run(setup: &TruncationSetup<'_>) -> Result<TruncationStudy, TruncationErr
     let t = Instant::now();
     let top = 0.5 * cut[cut.len() - 1];
     let (kh, mh, _) = full.held(&fixed)?;
-    let fm = eigen::solve(kh.as_ref(), mh.as_ref(), ModeSelection::BelowFrequency { max_hz: top }, &EigenOptions { progress: None, ..setup.eigen.clone() })?;
+    let fm = eigen::solve(
+        kh.as_ref(),
+        mh.as_ref(),
+        ModeSelection::BelowFrequency { max_hz: top },
+        &EigenOptions {
+            progress: None,
+            ..setup.eigen.clone()
+        },
+    )?;
     let full_eigen_s = t.elapsed().as_secs_f64();
     let skip = if fixed.is_empty() { 6.min(fm.len()) } else { 0 };
     let ff: Vec<f64> = fm.frequencies_hz()[skip..].to_vec();
-    say(&setup.eigen, &format!("full-model modes below {top} Hz: {} elastic ({full_eigen_s:.1} s)", ff.len()));
+    say(
+        &setup.eigen,
+        &format!(
+            "full-model modes below {top} Hz: {} elastic ({full_eigen_s:.1} s)",
+            ff.len()
+        ),
+    );
     let mut rows = Vec::with_capacity(cut.len());
     for &c in cut {
         let opts = ReduceOptions {
             max_freq_hz: c,
             damping: setup.damping.clone(),
-            eigen: EigenOptions { progress: None, ..setup.eigen.clone() },
+            eigen: EigenOptions {
+                progress: None,
+                ..setup.eigen.clone()
+            },
             keep_shapes: false,
             provenance: None,
         };
@@ -188,11 +232,14 @@ pub fn run(setup: &TruncationSetup<'_>) -> Result<TruncationStudy, TruncationErr
             &opts,
         )?;
         let reduction_s = t.elapsed().as_secs_f64();
-        let hr: Vec<Mat<c64>> = frf::reduced_receptance(&body, &fixed, &dofs, &setup.freqs_hz, &setup.damping)?;
+        let hr: Vec<Mat<c64>> =
+            frf::reduced_receptance(&body, &fixed, &dofs, &setup.freqs_hz, &setup.damping)?;
         let e = frf::frf_errors(&hr, &hf);
         let fr = body_frequencies(&body, &fixed)?;
         let n = ff.iter().filter(|&&f| f < 0.5 * c).count().min(fr.len());
-        let max_freq_rel_error = (0..n).map(|j| ((fr[j] - ff[j]) / ff[j]).abs()).fold(0.0, f64::max);
+        let max_freq_rel_error = (0..n)
+            .map(|j| ((fr[j] - ff[j]) / ff[j]).abs())
+            .fold(0.0, f64::max);
         say(
             &setup.eigen,
             &format!(
@@ -234,12 +281,21 @@ pub fn run(setup: &TruncationSetup<'_>) -> Result<TruncationStudy, TruncationErr
 /// rms_rel_error,max_freq_rel_error`, one row per cutoff.
 pub fn write_csv(study: &TruncationStudy, path: &Path) -> Result<(), TruncationError> {
     crate::io::write_atomic(path, |w| {
-        writeln!(w, "cutoff_hz,modes_kept,reduced_dofs,reduction_s,max_rel_error,rms_rel_error,max_freq_rel_error")?;
+        writeln!(
+            w,
+            "cutoff_hz,modes_kept,reduced_dofs,reduction_s,max_rel_error,rms_rel_error,max_freq_rel_error"
+        )?;
         for r in &study.rows {
             writeln!(
                 w,
                 "{},{},{},{:.6},{:.6e},{:.6e},{:.6e}",
-                r.cutoff_hz, r.modes_kept, r.reduced_dofs, r.reduction_s, r.max_rel_error, r.rms_rel_error, r.max_freq_rel_error
+                r.cutoff_hz,
+                r.modes_kept,
+                r.reduced_dofs,
+                r.reduction_s,
+                r.max_rel_error,
+                r.rms_rel_error,
+                r.max_freq_rel_error
             )?;
         }
         Ok(())
@@ -257,7 +313,13 @@ pub fn write_svg(study: &TruncationStudy, path: &Path) -> Result<(), TruncationE
         let root = SVGBackend::with_string(&mut out, (1100, 480)).into_drawing_area();
         root.fill(&WHITE).map_err(|x| e(&x))?;
         let root = root
-            .titled(&format!("modal truncation ({}, {} full DOFs)", study.damping, study.full_dofs), ("sans-serif", 18))
+            .titled(
+                &format!(
+                    "modal truncation ({}, {} full DOFs)",
+                    study.damping, study.full_dofs
+                ),
+                ("sans-serif", 18),
+            )
             .map_err(|x| e(&x))?;
         let (left, right) = root.split_horizontally(560);
         let c0 = study.rows[0].cutoff_hz;
@@ -266,7 +328,14 @@ pub fn write_svg(study: &TruncationStudy, path: &Path) -> Result<(), TruncationE
         let lo = study
             .rows
             .iter()
-            .flat_map(|r| [r.max_rel_error, r.rms_rel_error, r.max_freq_rel_error, r.max_entry_error])
+            .flat_map(|r| {
+                [
+                    r.max_rel_error,
+                    r.rms_rel_error,
+                    r.max_freq_rel_error,
+                    r.max_entry_error,
+                ]
+            })
             .map(pos)
             .fold(f64::INFINITY, f64::min);
         let hi = study
@@ -279,41 +348,81 @@ pub fn write_svg(study: &TruncationStudy, path: &Path) -> Result<(), TruncationE
             .margin(12)
             .x_label_area_size(36)
             .y_label_area_size(70)
-            .build_cartesian_2d((c0 * 0.9..c1 * 1.1).log_scale(), (lo * 0.5..hi * 2.0).log_scale())
+            .build_cartesian_2d(
+                (c0 * 0.9..c1 * 1.1).log_scale(),
+                (lo * 0.5..hi * 2.0).log_scale(),
+            )
             .map_err(|x| e(&x))?;
-        ch.configure_mesh().x_desc("cutoff [Hz]").y_desc("relative error").draw().map_err(|x| e(&x))?;
+        ch.configure_mesh()
+            .x_desc("cutoff [Hz]")
+            .y_desc("relative error")
+            .draw()
+            .map_err(|x| e(&x))?;
         type Pick = fn(&TruncationRow) -> f64;
         let series: [(&str, Pick, RGBColor); 4] = [
             ("FRF max (normwise)", |r| r.max_rel_error, BLUE),
             ("FRF rms (normwise)", |r| r.rms_rel_error, CYAN),
             ("FRF max (entrywise)", |r| r.max_entry_error, MAGENTA),
-            ("frequency max (< 0.5 cutoff)", |r| r.max_freq_rel_error, RED),
+            (
+                "frequency max (< 0.5 cutoff)",
+                |r| r.max_freq_rel_error,
+                RED,
+            ),
         ];
         for (name, f, col) in series {
-            let pts: Vec<(f64, f64)> = study.rows.iter().map(|r| (r.cutoff_hz, pos(f(r)))).collect();
+            let pts: Vec<(f64, f64)> = study
+                .rows
+                .iter()
+                .map(|r| (r.cutoff_hz, pos(f(r))))
+                .collect();
             ch.draw_series(LineSeries::new(pts.clone(), col.stroke_width(2)))
                 .map_err(|x| e(&x))?
                 .label(name)
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
-            ch.draw_series(pts.iter().map(|&p| Circle::new(p, 3, col.filled()))).map_err(|x| e(&x))?;
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                });
+            ch.draw_series(pts.iter().map(|&p| Circle::new(p, 3, col.filled())))
+                .map_err(|x| e(&x))?;
         }
-        ch.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(|x| e(&x))?;
-        let tmax = study.rows.iter().map(|r| r.reduction_s).fold(0.0, f64::max).max(1e-3);
+        ch.configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|x| e(&x))?;
+        let tmax = study
+            .rows
+            .iter()
+            .map(|r| r.reduction_s)
+            .fold(0.0, f64::max)
+            .max(1e-3);
         let mut ct = ChartBuilder::on(&right)
             .margin(12)
             .x_label_area_size(36)
             .y_label_area_size(70)
             .build_cartesian_2d((c0 * 0.9..c1 * 1.1).log_scale(), 0.0..tmax * 1.15)
             .map_err(|x| e(&x))?;
-        ct.configure_mesh().x_desc("cutoff [Hz]").y_desc("reduction time [s]").draw().map_err(|x| e(&x))?;
-        let pts: Vec<(f64, f64)> = study.rows.iter().map(|r| (r.cutoff_hz, r.reduction_s)).collect();
+        ct.configure_mesh()
+            .x_desc("cutoff [Hz]")
+            .y_desc("reduction time [s]")
+            .draw()
+            .map_err(|x| e(&x))?;
+        let pts: Vec<(f64, f64)> = study
+            .rows
+            .iter()
+            .map(|r| (r.cutoff_hz, r.reduction_s))
+            .collect();
         ct.draw_series(LineSeries::new(pts.clone(), BLACK.stroke_width(2)))
             .map_err(|x| e(&x))?
             .label("reduction time");
         for (r, p) in study.rows.iter().zip(&pts) {
-            ct.draw_series(std::iter::once(Circle::new(*p, 3, BLACK.filled()))).map_err(|x| e(&x))?;
-            ct.draw_series(std::iter::once(Text::new(format!("{} modes", r.modes_kept), (p.0, p.1 + 0.04 * tmax), ("sans-serif", 12))))
+            ct.draw_series(std::iter::once(Circle::new(*p, 3, BLACK.filled())))
                 .map_err(|x| e(&x))?;
+            ct.draw_series(std::iter::once(Text::new(
+                format!("{} modes", r.modes_kept),
+                (p.0, p.1 + 0.04 * tmax),
+                ("sans-serif", 12),
+            )))
+            .map_err(|x| e(&x))?;
         }
         root.present().map_err(|x| e(&x))?;
     }

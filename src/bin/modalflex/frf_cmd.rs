@@ -71,10 +71,18 @@ pub fn parse_freqs(text: &str) -> anyhow::Result<Vec<f64>> {
 pub fn run(a: FrfArgs) -> anyhow::Result<()> {
     check_parent(&a.output)?;
     let freqs = parse_freqs(&a.freq)?;
-    let body = mfb::read(&a.body, &ReadOptions { shapes: false, verify: true }).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let body = mfb::read(
+        &a.body,
+        &ReadOptions {
+            shapes: false,
+            verify: true,
+        },
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
     let itfs = body.interfaces();
     let fixed = frf::interface_indices(itfs, &a.fix).map_err(|e| anyhow::anyhow!("--fix: {e}"))?;
-    let mut dofs = vec![frf::parse_dof(itfs, &a.drive).map_err(|e| anyhow::anyhow!("--drive {e}"))?];
+    let mut dofs =
+        vec![frf::parse_dof(itfs, &a.drive).map_err(|e| anyhow::anyhow!("--drive {e}"))?];
     for r in &a.responses {
         dofs.push(frf::parse_dof(itfs, r).map_err(|e| anyhow::anyhow!("--response {e}"))?);
     }
@@ -82,18 +90,22 @@ pub fn run(a: FrfArgs) -> anyhow::Result<()> {
         Some(eta) => Damping::LossFactor { eta },
         None => body.damping().clone(),
     };
-    damping.validate().map_err(|e| anyhow::anyhow!("--loss-factor: {e}"))?;
+    damping
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--loss-factor: {e}"))?;
     let t0 = Instant::now();
-    let reduced = frf::reduced_receptance(&body, &fixed, &dofs, &freqs, &damping).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let reduced = frf::reduced_receptance(&body, &fixed, &dofs, &freqs, &damping)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let h = if a.full {
         let mesh_path = match &a.mesh {
             Some(p) => p.clone(),
             None => PathBuf::from(&body.provenance().source),
         };
-        let material = body
-            .material()
-            .ok_or_else(|| anyhow::anyhow!("--full needs the body's material; this body came from a matrix bundle"))?;
-        let (mesh, bytes) = read_mesh(&mesh_path).with_context(|| "--full needs the body's mesh (give --mesh FILE)")?;
+        let material = body.material().ok_or_else(|| {
+            anyhow::anyhow!("--full needs the body's material; this body came from a matrix bundle")
+        })?;
+        let (mesh, bytes) = read_mesh(&mesh_path)
+            .with_context(|| "--full needs the body's mesh (give --mesh FILE)")?;
         let want = &body.provenance().mesh_sha256;
         let ok = match body.provenance().hash_of.as_str() {
             "file" => &sha256_hex(&bytes) == want,
@@ -101,14 +113,24 @@ pub fn run(a: FrfArgs) -> anyhow::Result<()> {
             _ => false,
         };
         if !ok {
-            bail!("{} is not the mesh this body was reduced from (SHA-256 differs from the body's provenance)", mesh_path.display());
+            bail!(
+                "{} is not the mesh this body was reduced from (SHA-256 differs from the body's provenance)",
+                mesh_path.display()
+            );
         }
         let (k, m) = AssemblyPlan::new(&mesh, &DofMap::all_free(mesh.n_nodes()))
             .and_then(|p| p.assemble(&material))
             .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let full = FullModel::new(k.as_ref(), m.as_ref(), mesh.nodes(), itfs).map_err(|e| anyhow::anyhow!("{e}"))?;
-        eprintln!("full model: {} DOFs, {} frequencies (one sparse complex LU each)", full.n_dofs(), freqs.len());
-        let hf = full.receptance(&fixed, &dofs, &freqs, &damping).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let full = FullModel::new(k.as_ref(), m.as_ref(), mesh.nodes(), itfs)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        eprintln!(
+            "full model: {} DOFs, {} frequencies (one sparse complex LU each)",
+            full.n_dofs(),
+            freqs.len()
+        );
+        let hf = full
+            .receptance(&fixed, &dofs, &freqs, &damping)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
         let e = frf::frf_errors(&reduced, &hf);
         eprintln!(
             "reduced body vs full model over these DOFs: normwise max {:.3e} rms {:.3e}; entrywise max {:.3e} rms {:.3e}",
@@ -118,7 +140,12 @@ pub fn run(a: FrfArgs) -> anyhow::Result<()> {
     } else {
         reduced
     };
-    eprintln!("{} frequencies in {:.2} s; damping: {}", freqs.len(), t0.elapsed().as_secs_f64(), damping.describe());
+    eprintln!(
+        "{} frequencies in {:.2} s; damping: {}",
+        freqs.len(),
+        t0.elapsed().as_secs_f64(),
+        damping.describe()
+    );
     write_csv(&a, &freqs, &h)?;
     eprintln!("wrote {}", a.output.display());
     Ok(())

@@ -1,6 +1,7 @@
 //! The `modalflex` command line: a thin layer over the library (see `modalflex --help`).
 
 mod biodyn_cmd;
+mod compare_cmd;
 mod frf_cmd;
 mod hand_cmd;
 mod mesh_cmd;
@@ -34,6 +35,8 @@ enum Command {
     Fit(biodyn_cmd::FitArgs),
     /// H1 estimate of the apparent mass from force and acceleration time signals.
     H1(biodyn_cmd::H1Args),
+    /// The main job: the rigid and the flexible hand model on the middle-finger impedance rig.
+    Compare(compare_cmd::CompareArgs),
     /// The hand model: list its parameters, export it as a multibody model.
     #[command(subcommand)]
     Hand(hand_cmd::HandCommand),
@@ -61,6 +64,7 @@ fn main() -> ExitCode {
         Command::Fit(a) => biodyn_cmd::run_fit(a),
         Command::H1(a) => biodyn_cmd::run_h1(a),
         Command::Hand(c) => hand_cmd::run(c),
+        Command::Compare(a) => compare_cmd::run(a),
         Command::Run(a) => run_cmd::run(a),
         Command::Reduce(a) => reduce_cmd::run_reduce(a),
         Command::Inspect(a) => reduce_cmd::run_inspect(a),

@@ -265,8 +265,12 @@ pub fn run(a: ModesArgs) -> anyhow::Result<()> {
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         if a.fix.is_empty() {
             // Free-free: a complete matrix bundle for `reduce --matrices`.
-            modalflex::modal::bundle::write_nodes_and_sets(dir, &mesh).map_err(|e| anyhow::anyhow!("{e}"))?;
-            eprintln!("wrote {}/K.mtx, M.mtx, dofs.csv, nodes.csv, sets/", dir.display());
+            modalflex::modal::bundle::write_nodes_and_sets(dir, &mesh)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            eprintln!(
+                "wrote {}/K.mtx, M.mtx, dofs.csv, nodes.csv, sets/",
+                dir.display()
+            );
         } else {
             eprintln!("wrote {}/K.mtx, M.mtx, dofs.csv", dir.display());
         }

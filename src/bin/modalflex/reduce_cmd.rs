@@ -13,13 +13,13 @@ use anyhow::{Context, bail};
 use clap::Args;
 use modalflex::fe::{AssemblyPlan, DofMap, Material};
 use modalflex::mesh::{TetMesh, gmsh, vtk};
+use modalflex::modal::ReducedBody;
 use modalflex::modal::build::{self, ReduceOptions, reduction_key, sha256_hex};
 use modalflex::modal::damping::{DEFAULT_DAMPING_RATIO, Damping};
 use modalflex::modal::eigen::{EigenOptions, Progress};
 use modalflex::modal::interface::{self, InterfaceSpec, SetSource};
 use modalflex::modal::mfb::{self, ReadOptions};
 use modalflex::modal::reduced::{BodyMesh, Provenance};
-use modalflex::modal::ReducedBody;
 use serde_json::json;
 
 /// Arguments of `modalflex reduce`.
@@ -62,11 +62,19 @@ pub struct BodyFlags {
     pub density: f64,
     /// Interface node NAME on node set or patch SET; `:rigid` (RBE2, default) or
     /// `:distributed` (RBE3, tributary-area weights). Repeat for several.
-    #[arg(long = "interface", value_name = "NAME=SET[:rigid|:distributed]", required = true)]
+    #[arg(
+        long = "interface",
+        value_name = "NAME=SET[:rigid|:distributed]",
+        required = true
+    )]
     pub interfaces: Vec<String>,
     /// Define node set NAME by a selector: `box:X0,X1,Y0,Y1,Z0,Z1` (m) or
     /// `sector:THETA0,THETA1,Z0,Z1` (degrees from +x towards +y, m; nodes of `outer`).
-    #[arg(long = "patch", value_name = "NAME=SELECTOR", allow_hyphen_values = true)]
+    #[arg(
+        long = "patch",
+        value_name = "NAME=SELECTOR",
+        allow_hyphen_values = true
+    )]
     pub patches: Vec<String>,
     /// Keep every fixed-interface mode below this frequency (Hz).
     #[arg(long, default_value_t = 1500.0, allow_negative_numbers = true)]
@@ -76,7 +84,12 @@ pub struct BodyFlags {
     #[arg(long, value_name = "RATIO", allow_negative_numbers = true, conflicts_with_all = ["rayleigh", "loss_factor"])]
     pub damping: Option<f64>,
     /// Rayleigh damping C = αM + βK instead (α in 1/s, β in s).
-    #[arg(long, value_name = "ALPHA,BETA", allow_hyphen_values = true, conflicts_with = "loss_factor")]
+    #[arg(
+        long,
+        value_name = "ALPHA,BETA",
+        allow_hyphen_values = true,
+        conflicts_with = "loss_factor"
+    )]
     pub rayleigh: Option<String>,
     /// Structural loss factor η instead (frequency domain: K → K(1 + iη)).
     #[arg(long, value_name = "ETA", allow_negative_numbers = true)]
@@ -97,14 +110,18 @@ impl BodyFlags {
                 if v.len() != 2 {
                     bail!("--rayleigh {text}: expected two numbers ALPHA,BETA");
                 }
-                Damping::Rayleigh { alpha: v[0], beta: v[1] }
+                Damping::Rayleigh {
+                    alpha: v[0],
+                    beta: v[1],
+                }
             }
             (_, _, Some(eta)) => Damping::LossFactor { eta: *eta },
             _ => Damping::ConstantRatio {
                 ratio: DEFAULT_DAMPING_RATIO,
             },
         };
-        d.validate().map_err(|e| anyhow::anyhow!("{e} (--damping / --rayleigh / --loss-factor)"))?;
+        d.validate()
+            .map_err(|e| anyhow::anyhow!("{e} (--damping / --rayleigh / --loss-factor)"))?;
         Ok(d)
     }
 
@@ -133,7 +150,10 @@ impl BodyFlags {
             })
             .collect::<anyhow::Result<Vec<_>>>()?;
         if !(self.max_freq.is_finite() && self.max_freq > 0.0) {
-            bail!("--max-freq must be a positive number of Hz, got {}", self.max_freq);
+            bail!(
+                "--max-freq must be a positive number of Hz, got {}",
+                self.max_freq
+            );
         }
         Ok((specs, patches))
     }
@@ -160,7 +180,11 @@ pub fn check_parent(path: &Path) -> anyhow::Result<()> {
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
     if !parent.is_dir() {
-        bail!("cannot write {}: directory {} does not exist", path.display(), parent.display());
+        bail!(
+            "cannot write {}: directory {} does not exist",
+            path.display(),
+            parent.display()
+        );
     }
     Ok(())
 }
@@ -168,8 +192,11 @@ pub fn check_parent(path: &Path) -> anyhow::Result<()> {
 /// Reads a Gmsh mesh and its bytes (for the provenance hash).
 pub fn read_mesh(path: &Path) -> anyhow::Result<(TetMesh, Vec<u8>)> {
     let bytes = std::fs::read(path).with_context(|| format!("cannot read {}", path.display()))?;
-    let (mesh, report) = gmsh::parse_msh(&String::from_utf8_lossy(&bytes), &path.display().to_string())
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (mesh, report) = gmsh::parse_msh(
+        &String::from_utf8_lossy(&bytes),
+        &path.display().to_string(),
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
     eprintln!("{}: {report}", path.display());
     Ok((mesh, bytes))
 }
@@ -262,7 +289,10 @@ pub fn reduce_from_mesh(
 pub fn run_reduce(a: ReduceArgs) -> anyhow::Result<()> {
     let damping = a.body.damping_model()?;
     let (specs, patches) = a.body.parsed()?;
-    for out in [Some(&a.output), a.json.as_ref(), a.vtu.as_ref()].into_iter().flatten() {
+    for out in [Some(&a.output), a.json.as_ref(), a.vtu.as_ref()]
+        .into_iter()
+        .flatten()
+    {
         check_parent(out)?;
     }
     if a.vtu.is_some() && a.no_shapes {
@@ -270,7 +300,9 @@ pub fn run_reduce(a: ReduceArgs) -> anyhow::Result<()> {
     }
     let progress = progress();
     let (body, timing) = match (&a.mesh, &a.matrices) {
-        (Some(mesh), _) => reduce_from_mesh(mesh, &a.body, a.body.max_freq, !a.no_shapes, progress)?,
+        (Some(mesh), _) => {
+            reduce_from_mesh(mesh, &a.body, a.body.max_freq, !a.no_shapes, progress)?
+        }
         (None, Some(dir)) => {
             let t0 = Instant::now();
             let opts = ReduceOptions {
@@ -287,7 +319,14 @@ pub fn run_reduce(a: ReduceArgs) -> anyhow::Result<()> {
                 .map_err(|e| anyhow::anyhow!("{e}"))
                 .with_context(|| format!("reduction of the bundle {}", dir.display()))?;
             let total = t0.elapsed().as_secs_f64();
-            (b, CliTiming { read: 0.0, assemble: 0.0, total })
+            (
+                b,
+                CliTiming {
+                    read: 0.0,
+                    assemble: 0.0,
+                    total,
+                },
+            )
         }
         (None, None) => bail!("give a mesh file or --matrices DIR"),
     };
@@ -357,23 +396,58 @@ pub fn summary_json(body: &ReducedBody, t: CliTiming) -> serde_json::Value {
 /// A human summary on stdout.
 pub fn print_summary(body: &ReducedBody, name: &str) -> anyhow::Result<()> {
     let mut out = std::io::stdout().lock();
-    writeln!(out, "{name}: {} interfaces, {} fixed-interface modes below {} Hz (inertia count {}), {} reduced DOFs",
-        body.interfaces().len(), body.n_modes(), body.max_freq_hz(),
-        body.sturm_count().map_or("-".into(), |c| c.to_string()), body.n_coordinates())?;
+    writeln!(
+        out,
+        "{name}: {} interfaces, {} fixed-interface modes below {} Hz (inertia count {}), {} reduced DOFs",
+        body.interfaces().len(),
+        body.n_modes(),
+        body.max_freq_hz(),
+        body.sturm_count().map_or("-".into(), |c| c.to_string()),
+        body.n_coordinates()
+    )?;
     for i in body.interfaces() {
-        writeln!(out, "  interface {:<12} {:<11} set {:<12} {:>5} nodes at ({:.6}, {:.6}, {:.6}) m",
-            i.name, i.spider.as_str(), i.set, i.slave_nodes.len(), i.position[0], i.position[1], i.position[2])?;
+        writeln!(
+            out,
+            "  interface {:<12} {:<11} set {:<12} {:>5} nodes at ({:.6}, {:.6}, {:.6}) m",
+            i.name,
+            i.spider.as_str(),
+            i.set,
+            i.slave_nodes.len(),
+            i.position[0],
+            i.position[1],
+            i.position[2]
+        )?;
     }
     let c = body.center_of_mass();
     let j = body.inertia_about_com();
-    writeln!(out, "  mass {:.6e} kg, centre of mass ({:.6}, {:.6}, {:.6}) m", body.mass_kg(), c[0], c[1], c[2])?;
-    writeln!(out, "  inertia about the CoM (kg m^2): [{:.4e} {:.4e} {:.4e}; {:.4e} {:.4e} {:.4e}; {:.4e} {:.4e} {:.4e}]",
-        j[0][0], j[0][1], j[0][2], j[1][0], j[1][1], j[1][2], j[2][0], j[2][1], j[2][2])?;
+    writeln!(
+        out,
+        "  mass {:.6e} kg, centre of mass ({:.6}, {:.6}, {:.6}) m",
+        body.mass_kg(),
+        c[0],
+        c[1],
+        c[2]
+    )?;
+    writeln!(
+        out,
+        "  inertia about the CoM (kg m^2): [{:.4e} {:.4e} {:.4e}; {:.4e} {:.4e} {:.4e}; {:.4e} {:.4e} {:.4e}]",
+        j[0][0], j[0][1], j[0][2], j[1][0], j[1][1], j[1][2], j[2][0], j[2][1], j[2][2]
+    )?;
     writeln!(out, "  damping: {}", body.damping().describe())?;
     let f = body.orthonormal_frequencies_hz();
     let r = body.n_rigid();
-    let shown: Vec<String> = f.iter().skip(r).take(12).map(|x| format!("{x:.2}")).collect();
-    writeln!(out, "  orthonormal modes: {r} rigid, elastic (Hz): {}{}", shown.join(" "), if f.len() > r + 12 { " ..." } else { "" })?;
+    let shown: Vec<String> = f
+        .iter()
+        .skip(r)
+        .take(12)
+        .map(|x| format!("{x:.2}"))
+        .collect();
+    writeln!(
+        out,
+        "  orthonormal modes: {r} rigid, elastic (Hz): {}{}",
+        shown.join(" "),
+        if f.len() > r + 12 { " ..." } else { "" }
+    )?;
     Ok(())
 }
 
@@ -390,11 +464,29 @@ pub struct InspectArgs {
 /// Runs `modalflex inspect`.
 pub fn run_inspect(a: InspectArgs) -> anyhow::Result<()> {
     let t0 = Instant::now();
-    let body = mfb::read(&a.body, &ReadOptions { shapes: false, verify: true }).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let body = mfb::read(
+        &a.body,
+        &ReadOptions {
+            shapes: false,
+            verify: true,
+        },
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
     let read = t0.elapsed().as_secs_f64();
     if a.json {
-        let v = summary_json(&body, CliTiming { read, assemble: 0.0, total: read });
-        writeln!(std::io::stdout().lock(), "{}", serde_json::to_string_pretty(&v)?)?;
+        let v = summary_json(
+            &body,
+            CliTiming {
+                read,
+                assemble: 0.0,
+                total: read,
+            },
+        );
+        writeln!(
+            std::io::stdout().lock(),
+            "{}",
+            serde_json::to_string_pretty(&v)?
+        )?;
     } else {
         print_summary(&body, &a.body.display().to_string())?;
     }
@@ -426,30 +518,47 @@ pub fn run_vtu(a: VtuArgs) -> anyhow::Result<()> {
 /// Writes the constraint modes, the first `limit` fixed-interface modes and the first `limit`
 /// elastic orthonormal modes as point data (displacement per unit coordinate).
 pub fn write_vtu(body: &ReducedBody, path: &Path, limit: usize) -> anyhow::Result<()> {
-    let bm = body.mesh().ok_or_else(|| anyhow::anyhow!("{}", modalflex::modal::reduced::BodyError::NoMesh))?;
-    let mesh = TetMesh::new(body.nodes().to_vec(), bm.order, bm.elements.clone()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let bm = body
+        .mesh()
+        .ok_or_else(|| anyhow::anyhow!("{}", modalflex::modal::reduced::BodyError::NoMesh))?;
+    let mesh = TetMesh::new(body.nodes().to_vec(), bm.order, bm.elements.clone())
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut names = Vec::new();
     let mut fields = Vec::new();
     for (k, itf) in body.interfaces().iter().enumerate() {
         for (d, dir) in modalflex::modal::frf::DIRECTIONS.iter().enumerate() {
             names.push(format!("constraint {} {dir}", itf.name));
-            fields.push(body.cb_shape(6 * k + d).map_err(|e| anyhow::anyhow!("{e}"))?);
+            fields.push(
+                body.cb_shape(6 * k + d)
+                    .map_err(|e| anyhow::anyhow!("{e}"))?,
+            );
         }
     }
     let nb = body.n_boundary();
-    for (j, f) in body.fixed_interface_frequencies_hz().iter().enumerate().take(limit) {
+    for (j, f) in body
+        .fixed_interface_frequencies_hz()
+        .iter()
+        .enumerate()
+        .take(limit)
+    {
         names.push(format!("fixed-interface mode {} ({f:.3} Hz)", j + 1));
         fields.push(body.cb_shape(nb + j).map_err(|e| anyhow::anyhow!("{e}"))?);
     }
     let r = body.n_rigid();
     let modes: Vec<usize> = (r..body.n_coordinates()).take(limit).collect();
-    let ortho = body.orthonormal_shapes(&modes).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let ortho = body
+        .orthonormal_shapes(&modes)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let freqs = body.orthonormal_frequencies_hz();
     for (c, &j) in modes.iter().enumerate() {
         names.push(format!("orthonormal mode {} ({:.3} Hz)", j + 1, freqs[j]));
         fields.push(ortho.col(c).iter().copied().collect());
     }
-    let data: Vec<vtk::PointData<'_>> = names.iter().zip(&fields).map(|(n, f)| vtk::PointData::new(n, 3, f)).collect();
+    let data: Vec<vtk::PointData<'_>> = names
+        .iter()
+        .zip(&fields)
+        .map(|(n, f)| vtk::PointData::new(n, 3, f))
+        .collect();
     vtk::write_vtu(&mesh, &data, path).map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
 }

@@ -48,7 +48,8 @@ pub fn run(a: TruncationArgs) -> anyhow::Result<()> {
         (None, None, None) => Damping::LossFactor { eta: 0.1 },
         _ => a.body.damping_model()?,
     };
-    std::fs::create_dir_all(&a.output).with_context(|| format!("cannot create {}", a.output.display()))?;
+    std::fs::create_dir_all(&a.output)
+        .with_context(|| format!("cannot create {}", a.output.display()))?;
     let (mesh, bytes) = read_mesh(&a.mesh)?;
     let progress = progress();
     progress(&format!("damping for both models: {}", damping.describe()));
@@ -75,8 +76,10 @@ pub fn run(a: TruncationArgs) -> anyhow::Result<()> {
     let load_before = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     let study = truncation::run(&setup).map_err(|e| anyhow::anyhow!("{e}"))?;
     let load_after = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    truncation::write_csv(&study, &a.output.join("truncation.csv")).map_err(|e| anyhow::anyhow!("{e}"))?;
-    truncation::write_svg(&study, &a.output.join("truncation.svg")).map_err(|e| anyhow::anyhow!("{e}"))?;
+    truncation::write_csv(&study, &a.output.join("truncation.csv"))
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    truncation::write_svg(&study, &a.output.join("truncation.svg"))
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
     let doc = serde_json::json!({
         "mesh": a.mesh.display().to_string(),
         "material": material,
@@ -97,15 +100,30 @@ pub fn run(a: TruncationArgs) -> anyhow::Result<()> {
         "loadavg_before": load_before.trim(),
         "loadavg_after": load_after.trim(),
     });
-    modalflex::io::write_string_atomic(&a.output.join("truncation.json"), &(serde_json::to_string_pretty(&doc)? + "\n"))
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    println!("cutoff_hz  modes  dofs  reduction_s  max_rel_error  rms_rel_error  max_freq_rel_error  (entrywise max)");
+    modalflex::io::write_string_atomic(
+        &a.output.join("truncation.json"),
+        &(serde_json::to_string_pretty(&doc)? + "\n"),
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    println!(
+        "cutoff_hz  modes  dofs  reduction_s  max_rel_error  rms_rel_error  max_freq_rel_error  (entrywise max)"
+    );
     for r in &study.rows {
         println!(
             "{:>9}  {:>5}  {:>4}  {:>11.3}  {:>13.3e}  {:>13.3e}  {:>18.3e}  ({:.3e})",
-            r.cutoff_hz, r.modes_kept, r.reduced_dofs, r.reduction_s, r.max_rel_error, r.rms_rel_error, r.max_freq_rel_error, r.max_entry_error
+            r.cutoff_hz,
+            r.modes_kept,
+            r.reduced_dofs,
+            r.reduction_s,
+            r.max_rel_error,
+            r.rms_rel_error,
+            r.max_freq_rel_error,
+            r.max_entry_error
         );
     }
-    eprintln!("wrote {}/truncation.csv, truncation.svg, truncation.json", a.output.display());
+    eprintln!(
+        "wrote {}/truncation.csv, truncation.svg, truncation.json",
+        a.output.display()
+    );
     Ok(())
 }

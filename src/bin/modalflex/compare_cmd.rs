@@ -1,0 +1,133 @@
+//! `modalflex compare`: the rigid and the flexible hand model on the middle-finger impedance
+//! rig from one parameter file (issue #6) — the main job. A thin layer over
+//! `modalflex::hand::compare`.
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use modalflex::hand::HandParams;
+use modalflex::hand::build::Variant;
+use modalflex::hand::compare::{
+    CompareReport, default_cache, fit_variant, read_measured, run_variant, truncation_study,
+    write_report,
+};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `modalflex compare`.
+#[derive(Args)]
+pub struct CompareArgs {
+    /// Hand parameter file (TOML); default: the shipped `models/hand/default.toml`.
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Measured impedance of the finger (CSV `freq_hz,mag,phase_deg` or `freq_hz,re,im`, N*s/m;
+    /// optional band columns `mag_min,mag_max,phase_min_deg,phase_max_deg`).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Output folder.
+    #[arg(short = 'o', long = "output", default_value = "compare-out")]
+    pub output: PathBuf,
+    /// Cache of reduced wobbling masses (default: OUTPUT/cache); bodies whose provenance
+    /// (mesh, material, interfaces, cutoff) matches are reused, not reduced again.
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+    /// Fit stiffness and damping parameters of each variant to the data (bounded Nelder–Mead on
+    /// the finger paper's error, eqs. 22–23); needs --data.
+    #[arg(long)]
+    pub fit: bool,
+    /// Parameters to fit (comma-separated keys of the parameter file); default: the middle
+    /// finger's joint torques, bushings and the coupling spring-damper.
+    #[arg(long, value_delimiter = ',')]
+    pub fit_params: Option<Vec<String>>,
+    /// Maximum model evaluations per fitted variant.
+    #[arg(long, default_value_t = 600)]
+    pub max_evals: usize,
+    /// Modal-truncation study of the flexible variant: cutoffs in Hz (comma-separated), each
+    /// compared with the highest.
+    #[arg(long, value_delimiter = ',')]
+    pub cutoffs: Option<Vec<f64>>,
+}
+
+/// Runs `modalflex compare`.
+pub fn run(a: CompareArgs) -> Result<()> {
+    let t0 = Instant::now();
+    let params = match &a.params {
+        Some(f) => HandParams::from_file(f)?,
+        None => HandParams::defaults(),
+    };
+    if a.fit && a.data.is_none() {
+        bail!("--fit needs --data MEASURED.csv (the impedance to fit)");
+    }
+    if a.fit_params.is_some() && !a.fit {
+        bail!("--fit-params is only used with --fit");
+    }
+    if let Some(c) = &a.cutoffs {
+        if c.len() < 2 {
+            bail!("--cutoffs needs at least two cutoffs (each is compared with the highest)");
+        }
+        if let Some(x) = c.iter().find(|x| !(x.is_finite() && **x > 0.0)) {
+            bail!("--cutoffs: every cutoff must be a positive frequency in Hz, got {x}");
+        }
+    }
+    // Check every input and the output folder before any long computation.
+    let measured = match &a.data {
+        Some(d) => Some(read_measured(
+            d,
+            params.get("rig.f_min")?,
+            params.get("rig.f_max")?,
+        )?),
+        None => None,
+    };
+    std::fs::create_dir_all(&a.output)
+        .with_context(|| format!("cannot create the output folder {}", a.output.display()))?;
+    let cache = a.cache.clone().unwrap_or_else(|| default_cache(&a.output));
+    let say = |s: &str| eprintln!("{s}");
+    say(&format!(
+        "parameters: {} ({} keys)",
+        params.source(),
+        params.len()
+    ));
+    let mut report = CompareReport::new(&params);
+    for variant in [Variant::Rigid, Variant::Flexible] {
+        say(&format!(
+            "{} variant: building the middle-finger rig",
+            variant.name()
+        ));
+        let run = run_variant(&params, variant, &cache, &say)?;
+        say(&format!(
+            "  {} bodies, {} DOFs, statics residual {:.1e} ({} iterations), resonance {} Hz",
+            run.bodies, run.dofs, run.statics_residual, run.statics_iterations, run.resonance_hz
+        ));
+        report.add(run);
+    }
+    if let Some(m) = &measured {
+        report.set_measured(m)?;
+    }
+    if a.fit {
+        let m = measured.as_ref().expect("checked above");
+        for variant in [Variant::Rigid, Variant::Flexible] {
+            say(&format!("fitting the {} variant", variant.name()));
+            let fit = fit_variant(
+                &params,
+                variant,
+                &cache,
+                m,
+                a.fit_params.as_deref(),
+                a.max_evals,
+                &say,
+            )?;
+            report.add_fit(fit);
+        }
+    }
+    if let Some(c) = &a.cutoffs {
+        say("truncation study of the flexible variant");
+        let study = truncation_study(&params, &cache, c, &say)?;
+        report.set_truncation(study);
+    }
+    report.total_s = t0.elapsed().as_secs_f64();
+    let files = write_report(&a.output, &report)?;
+    for f in files {
+        println!("wrote {}", f.display());
+    }
+    println!("{}", report.headline());
+    Ok(())
+}
