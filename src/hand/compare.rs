@@ -276,10 +276,12 @@ pub fn run_rig_at(
     };
     timing.build = t.elapsed().as_secs_f64();
     let t = Instant::now();
+    // 1e-9 N: far below the 10 N preload and the contact forces, and reachable in double
+    // precision when stiff bushings (1e8 N/m) carry them.
     let eq = solve_statics(
         &sys,
         &StaticOptions {
-            tolerance: 1e-10,
+            tolerance: 1e-9,
             max_iterations: 100,
         },
     )?;
@@ -354,6 +356,7 @@ pub fn run_variant(
         Variant::Rigid => (ReducedSet::default(), 0.0, 0.0),
         Variant::Flexible => reduce_all(&model, progress)?,
     };
+    check_cutoff(p, &set)?;
     let mut run = run_rig(p, &model, &set)?;
     run.timing.meshing = meshing;
     run.timing.reduction = reduction;
@@ -1111,4 +1114,20 @@ fn recipe_size(r: &super::build::MeshRecipe) -> u64 {
             (b.outer.lx * b.outer.ly * b.outer.lz / b.outer.size.powi(3) * 1e3) as u64
         }
     }
+}
+
+/// Refuses a cutoff below a wobbling mass's first fixed-interface mode when the sweep reaches
+/// above the cutoff: the body would keep no mode at all (a static Guyan body) in a band where it
+/// may resonate. (A body whose first mode lies above both the cutoff and the band — very stiff
+/// tissue — is rightly static.)
+pub fn check_cutoff(p: &HandParams, set: &ReducedSet) -> Result<(), HandError> {
+    let (cut, f_max) = (p.v("reduction.cutoff"), p.v("rig.f_max"));
+    for (name, (_, info)) in &set.bodies {
+        if info.modes_kept == 0 && cut < f_max {
+            return Err(HandError::Option(format!(
+                "`reduction.cutoff` = {cut} Hz lies below the first fixed-interface mode of wobbling mass `{name}`, which would keep no mode at all, while the sweep reaches `rig.f_max` = {f_max} Hz: raise the cutoff to at least the top of the band"
+            )));
+        }
+    }
+    Ok(())
 }

@@ -1,0 +1,246 @@
+//! The hand and rig models: structure, mass, the stiff-limit closed form, the preload balance,
+//! and the flexible variant's rigid limit.
+
+use modalflex::hand::HandParams;
+use modalflex::hand::build::{FileLayout, Variant, build_hand, build_rig};
+use modalflex::hand::compare::{MemoryFlexSource, ReducedSet, run_rig, run_variant};
+use modalflex::mbs::statics::{StaticOptions, solve_statics};
+use std::f64::consts::PI;
+use std::path::Path;
+
+fn layout(dir: &Path) -> FileLayout {
+    FileLayout {
+        mesh_dir: dir.join("meshes"),
+        cache_dir: dir.join("cache"),
+    }
+}
+
+/// Mass of every bone and wobbling mass from the parameter file alone (closed forms).
+fn mass_from_params(p: &HandParams, digits: &[(&str, &[&str])], palm: bool) -> f64 {
+    let g = |k: &str| p.get(k).unwrap();
+    let (rb, rt) = (g("bone.density"), g("tissue.density"));
+    let mut m = 0.0;
+    for (d, segs) in digits {
+        for s in *segs {
+            let k = |x: &str| g(&format!("{d}.{s}.{x}"));
+            let (r, ro, l) = (
+                0.5 * k("bone_diameter"),
+                0.5 * k("outer_diameter"),
+                k("length"),
+            );
+            let lt = l + if *s == "distal" { k("tip_length") } else { 0.0 };
+            m += rb * PI * r * r * l + rt * PI * (ro * ro - r * r) * lt;
+        }
+    }
+    if palm {
+        let vb = g("palm.bone_length") * g("palm.bone_width") * g("palm.bone_thickness");
+        let vt = g("palm.length") * g("palm.width") * g("palm.thickness");
+        m += rb * vb + rt * (vt - vb);
+    }
+    m
+}
+
+#[test]
+fn the_hand_has_32_bodies_and_the_listed_joints() {
+    let p = HandParams::defaults();
+    let dir = tempfile::tempdir().unwrap();
+    let h = build_hand(&p, Variant::Rigid, &layout(dir.path())).unwrap();
+    assert_eq!(h.model.bodies.len(), 32);
+    assert_eq!(h.bones.len(), 16);
+    assert_eq!(h.wobbling.len(), 16);
+    let count = |t: &str| h.model.joints.iter().filter(|j| j.kind == t).count();
+    // MCP II–V, thumb CMC and MCP: cardans; PIP, DIP II–V and thumb IP: hinges; the palm is
+    // welded to ground.
+    assert_eq!(count("universal"), 6);
+    assert_eq!(count("revolute"), 9);
+    assert_eq!(count("fixed"), 1);
+    // Joint torques on every joint axis: two per cardan, one per hinge.
+    let springs: usize = h.model.joints.iter().map(|j| j.springs.len()).sum();
+    assert_eq!(springs, 6 * 2 + 9);
+    // One 6D bushing per wobbling mass.
+    assert_eq!(
+        h.model
+            .forces
+            .iter()
+            .filter(|f| f.kind == "bushing")
+            .count(),
+        16
+    );
+    // It assembles and is in equilibrium at its posture: 15 bones' joint axes + 16 x 6
+    // wobbling-mass DOFs.
+    let sys = h
+        .model
+        .build(dir.path(), &mut MemoryFlexSource::default())
+        .unwrap();
+    assert_eq!(sys.n_dofs(), 21 + 96);
+    let eq = solve_statics(&sys, &StaticOptions::default()).unwrap();
+    assert!(eq.residual < 1e-9, "{}", eq.residual);
+    // The flexible variant has the same structure with 16 meshed wobbling masses.
+    let f = build_hand(&p, Variant::Flexible, &layout(dir.path())).unwrap();
+    assert_eq!(f.model.bodies.len(), 32);
+    assert_eq!(f.wobbling_masses.len(), 16);
+    assert_eq!(
+        f.model
+            .bodies
+            .iter()
+            .filter(|b| b.kind == "flexible")
+            .count(),
+        16
+    );
+}
+
+#[test]
+fn rigid_hand_mass_is_the_sum_of_volumes_times_densities() {
+    let p = HandParams::defaults();
+    let dir = tempfile::tempdir().unwrap();
+    let h = build_hand(&p, Variant::Rigid, &layout(dir.path())).unwrap();
+    let sys = h
+        .model
+        .build(dir.path(), &mut MemoryFlexSource::default())
+        .unwrap();
+    let total: f64 = sys.bodies.iter().map(|b| b.mass_inertia().0).sum();
+    let digits: Vec<(&str, &[&str])> = vec![
+        ("thumb", &["metacarpal", "proximal", "distal"]),
+        ("index", &["proximal", "middle", "distal"]),
+        ("middle", &["proximal", "middle", "distal"]),
+        ("ring", &["proximal", "middle", "distal"]),
+        ("little", &["proximal", "middle", "distal"]),
+    ];
+    let expect = mass_from_params(&p, &digits, true);
+    assert!(
+        (total - expect).abs() < 1e-12 * expect,
+        "{total} vs {expect}"
+    );
+    assert!((h.mass_kg - expect).abs() < 1e-12 * expect);
+    // Plausible: a hand of 0.4–0.6 kg (de Leva: 0.61 % of 73 kg = 0.445 kg).
+    assert!(total > 0.3 && total < 0.7, "{total} kg");
+    // The middle finger of the rig.
+    let r = build_rig(&p, Variant::Rigid, &layout(dir.path())).unwrap();
+    let finger = mass_from_params(&p, &[("middle", &["proximal", "middle", "distal"])], false);
+    assert!((r.mass_kg - finger).abs() < 1e-12 * finger);
+}
+
+#[test]
+fn rig_statics_carries_the_preload() {
+    let p = HandParams::defaults();
+    let dir = tempfile::tempdir().unwrap();
+    let rig = build_rig(&p, Variant::Rigid, &layout(dir.path())).unwrap();
+    let sys = rig
+        .model
+        .build(dir.path(), &mut MemoryFlexSource::default())
+        .unwrap();
+    let eq = solve_statics(&sys, &StaticOptions::default()).unwrap();
+    let m = sys.marker("coupling.ground").unwrap();
+    let d = sys.marker_position(&eq.state, m) - sys.marker_position(&sys.initial_state(), m);
+    // The coupling dummy's springs to ground are the only path of the pull to ground along the
+    // pull direction (the prismatic joint reacts across it only).
+    let k = [
+        p.get("rig.coupling_k_x").unwrap(),
+        p.get("rig.coupling_k_y").unwrap(),
+        p.get("rig.coupling_k_z").unwrap(),
+    ];
+    let spring = nalgebra::Vector3::new(-k[0] * d.x, -k[1] * d.y, -k[2] * d.z);
+    let u = nalgebra::Vector3::from(rig.rig.as_ref().unwrap().pull);
+    let preload = p.get("rig.preload").unwrap();
+    assert!(
+        (spring.dot(&u) + preload).abs() < 1e-9,
+        "{} N",
+        spring.dot(&u) + preload
+    );
+    // Both contacts carry load at the equilibrium (the hook grip presses on the handle).
+    for c in sys.contact_states(&eq.state) {
+        assert!(c.force > 0.0 && c.penetration > 0.0, "{c:?}");
+    }
+}
+
+#[test]
+fn stiff_finger_is_one_rigid_assembly_on_the_coupling_spring() {
+    let mut p = HandParams::defaults();
+    for j in ["mcp", "pip", "dip"] {
+        p.set(&format!("middle.{j}.k_flexion"), 1e5).unwrap();
+        p.set(&format!("middle.{j}.c_flexion"), 0.0).unwrap();
+    }
+    p.set("middle.mcp.k_abduction", 1e5).unwrap();
+    p.set("middle.mcp.c_abduction", 0.0).unwrap();
+    for s in ["proximal", "middle", "distal"] {
+        for (k, v) in [
+            ("k_axial", 1e8),
+            ("k_radial", 1e8),
+            ("kr_axial", 1e4),
+            ("kr_radial", 1e4),
+            ("c_axial", 0.0),
+            ("c_radial", 0.0),
+            ("cr_axial", 0.0),
+            ("cr_radial", 0.0),
+        ] {
+            p.set(&format!("middle.{s}.bushing.{k}"), v).unwrap();
+        }
+    }
+    p.set("contact.damping", 0.0).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let rig = build_rig(&p, Variant::Rigid, &layout(dir.path())).unwrap();
+    let run = run_rig(&p, &rig, &ReducedSet::default()).unwrap();
+    // The whole finger translates with the handle along u on the coupling springs:
+    // Z = c_u + i(ω m − k_u/ω), with k_u = Σ k_i u_i², c_u = Σ c_i u_i².
+    let u = rig.rig.as_ref().unwrap().pull;
+    let kc = |a: &str, i: usize| {
+        p.get(&format!("rig.coupling_{a}_{}", ["x", "y", "z"][i]))
+            .unwrap()
+            * u[i]
+            * u[i]
+    };
+    let (ku, cu): (f64, f64) = (
+        (0..3).map(|i| kc("k", i)).sum(),
+        (0..3).map(|i| kc("c", i)).sum(),
+    );
+    let m = rig.mass_kg;
+    let mut worst = 0.0f64;
+    for (f, z) in run.impedance.freqs_hz().iter().zip(run.impedance.values()) {
+        let w = 2.0 * PI * f;
+        let exact = modalflex::biodyn::c64::new(cu, w * m - ku / w);
+        worst = worst.max((z - exact).norm() / exact.norm());
+    }
+    assert!(
+        worst < 1e-2,
+        "largest relative deviation from the closed form {worst:.2e}"
+    );
+}
+
+#[test]
+fn flexible_rig_with_stiff_tissue_equals_the_rigid_rig() {
+    let mut p = HandParams::defaults();
+    p.set("tissue.youngs_modulus", 1e10).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let rigid = run_variant(&p, Variant::Rigid, dir.path(), &|_| {}).unwrap();
+    let flex = run_variant(&p, Variant::Flexible, dir.path(), &|_| {}).unwrap();
+    // Stiff tissue: no fixed-interface mode below the cutoff, the bodies are (nearly) rigid.
+    assert!(
+        flex.reduced.iter().all(|r| r.modes_kept == 0),
+        "{:?}",
+        flex.reduced
+    );
+    let mut worst = 0.0f64;
+    for (a, b) in rigid.impedance.values().iter().zip(flex.impedance.values()) {
+        worst = worst.max((a - b).norm() / a.norm());
+    }
+    assert!(worst < 1e-2, "flexible vs rigid, stiff tissue: {worst:.2e}");
+    // The meshed wobbling masses weigh what the rigid tubes do (curved Tet10: to mesh accuracy).
+    let m_fe: f64 = flex.reduced.iter().map(|r| r.mass_kg).sum();
+    let g = |k: &str| p.get(k).unwrap();
+    let m_tubes: f64 = ["proximal", "middle", "distal"]
+        .iter()
+        .map(|s| {
+            let k = |x: &str| g(&format!("middle.{s}.{x}"));
+            let lt = k("length") + if *s == "distal" { k("tip_length") } else { 0.0 };
+            g("tissue.density")
+                * PI
+                * 0.25
+                * (k("outer_diameter").powi(2) - k("bone_diameter").powi(2))
+                * lt
+        })
+        .sum();
+    assert!(
+        (m_fe - m_tubes).abs() < 1e-4 * m_tubes,
+        "{m_fe} vs {m_tubes}"
+    );
+}
