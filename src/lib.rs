@@ -33,6 +33,7 @@
 
 pub mod biodyn;
 pub mod fe;
+pub mod hand;
 pub mod io;
 pub mod mbs;
 pub mod mesh;
