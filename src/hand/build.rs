@@ -481,16 +481,9 @@ impl<'a> Builder<'a> {
 
     /// A joint between two bodies at a hand joint (cardan: universal, hinge: revolute) with
     /// joint torques on every free axis, neutral at the posture.
-    fn joint(
-        &mut self,
-        name: &str,
-        kind: JointKind,
-        frame: &Isometry3<f64>,
-        parent: &str,
-        child: &str,
-        flexion: f64,
-        abduction: f64,
-    ) {
+    fn joint(&mut self, j: &super::geometry::HandJoint, parent: &str, child: &str) {
+        let (name, kind, frame) = (j.name.as_str(), j.kind, &j.frame);
+        let (flexion, abduction) = (j.flexion, j.abduction);
         let p = self.p;
         let k = |s: &str| p.v(&format!("{name}.{s}"));
         // Marker axes: cardan — x = the parent's z (abduction, first axis), y = y (flexion,
@@ -659,15 +652,7 @@ pub fn build_rig(
         } else {
             body_name(&j.parent)
         };
-        b.joint(
-            &j.name,
-            j.kind,
-            &j.frame,
-            &parent,
-            &body_name(&j.child),
-            j.flexion,
-            j.abduction,
-        );
+        b.joint(j, &parent, &body_name(&j.child));
     }
     // Handle: massless, sliding along the pull direction, welded to the middle dummy.
     let q_pull = UnitQuaternion::rotation_between(&Vector3::z(), &pull).unwrap_or_else(|| {
@@ -783,15 +768,7 @@ pub fn build_hand(
         b.segment(s, 0.5 * s.tube_length)?;
     }
     for j in &g.joints {
-        b.joint(
-            &j.name,
-            j.kind,
-            &j.frame,
-            &body_name(&j.parent),
-            &body_name(&j.child),
-            j.flexion,
-            j.abduction,
-        );
+        b.joint(j, &body_name(&j.parent), &body_name(&j.child));
     }
     // One analysis so that `modalflex run` has something to show: the driving-point impedance
     // at the middle finger's middle interaction dummy, pressed palmar (−z of its segment).

@@ -791,6 +791,9 @@ pub fn truncation_study(
     Ok(rows)
 }
 
+/// A variant's error against measured data: (variant, error of eq. 23 in N·s/m, R²).
+pub type VariantError = (Variant, f64, f64);
+
 /// Everything a comparison produced, written by [`write_report`].
 pub struct CompareReport {
     /// Parameter file and its key count.
@@ -802,7 +805,7 @@ pub struct CompareReport {
     /// The variant runs (rigid, flexible).
     pub runs: Vec<VariantRun>,
     /// Measured data and each variant's (error, R²).
-    pub measured: Option<(Measured, Vec<(Variant, f64, f64)>)>,
+    pub measured: Option<(Measured, Vec<VariantError>)>,
     /// Fits.
     pub fits: Vec<FitOutcome>,
     /// Truncation study.

@@ -174,7 +174,7 @@ pub fn hand_geometry(p: &HandParams) -> HandGeometry {
         // `base`: the first joint's frame (parent axes at the joint centre).
         let mut joint_frame = base;
         let mut parent = "palm".to_string();
-        for (seg, (jn, kind)) in names.iter().zip(joint_names) {
+        for (seg, (jn, kind)) in names.into_iter().zip(joint_names) {
             let key = format!("{digit}.{seg}");
             let jkey = format!("{digit}.{jn}");
             let flexion = deg(&format!("{jkey}.flexion_deg"));
@@ -184,7 +184,7 @@ pub fn hand_geometry(p: &HandParams) -> HandGeometry {
             };
             let frame = joint_frame * joint_rotation(kind, flexion, abduction);
             let length = p.v(&format!("{key}.length"));
-            let tip = if *seg == "distal" {
+            let tip = if seg == "distal" {
                 p.v(&format!("{key}.tip_length"))
             } else {
                 0.0
@@ -201,7 +201,7 @@ pub fn hand_geometry(p: &HandParams) -> HandGeometry {
             segments.push(HandSegment {
                 key: key.clone(),
                 digit,
-                segment: *seg,
+                segment: seg,
                 length,
                 bone_diameter: p.v(&format!("{key}.bone_diameter")),
                 outer_diameter: p.v(&format!("{key}.outer_diameter")),

@@ -174,6 +174,10 @@ pub struct ParamSpec {
     pub doc: String,
 }
 
+fn add(s: &mut Vec<ParamSpec>, key: &str, unit: &'static str, range: Range, doc: &str) {
+    s.push(spec(key.to_string(), unit, range, doc));
+}
+
 fn spec(key: String, unit: &'static str, range: Range, doc: &str) -> ParamSpec {
     ParamSpec {
         key,
@@ -187,45 +191,57 @@ fn spec(key: String, unit: &'static str, range: Range, doc: &str) -> ParamSpec {
 pub fn schema() -> Vec<ParamSpec> {
     use Range::*;
     let mut s = Vec::new();
-    let mut push = |k: &str, u, r, d: &str| s.push(spec(k.to_string(), u, r, d));
-    push("bone.density", "kg/m^3", Positive, "density of the bones");
-    push(
+    add(
+        &mut s,
+        "bone.density",
+        "kg/m^3",
+        Positive,
+        "density of the bones",
+    );
+    add(
+        &mut s,
         "tissue.youngs_modulus",
         "Pa",
         Positive,
         "Young's modulus of the soft tissue (wobbling masses)",
     );
-    push(
+    add(
+        &mut s,
         "tissue.poisson_ratio",
         "1",
         Open(-1.0, 0.5),
         "Poisson ratio of the soft tissue",
     );
-    push(
+    add(
+        &mut s,
         "tissue.density",
         "kg/m^3",
         Positive,
         "density of the soft tissue (wobbling masses)",
     );
-    push(
+    add(
+        &mut s,
         "tissue.damping_ratio",
         "1",
         ClosedOpen(0.0, 1.0),
         "modal damping ratio of the flexible wobbling masses (constant, every elastic mode)",
     );
-    push(
+    add(
+        &mut s,
         "mesh.element_size",
         "m",
         Positive,
         "target element size of the wobbling-mass meshes",
     );
-    push(
+    add(
+        &mut s,
         "mesh.order",
         "1",
         OneOf(&[1, 2]),
         "element order: 1 = Tet4, 2 = Tet10",
     );
-    push(
+    add(
+        &mut s,
         "reduction.cutoff",
         "Hz",
         Positive,
@@ -248,85 +264,96 @@ pub fn schema() -> Vec<ParamSpec> {
         ("bone_width", "palm bone block: width (y)"),
         ("bone_thickness", "palm bone block: thickness (z)"),
     ] {
-        push(&format!("palm.{k}"), "m", Positive, d);
+        add(&mut s, &format!("palm.{k}"), "m", Positive, d);
     }
-    drop(push);
     bushing(&mut s, "palm");
-    let mut push = |k: &str, u, r, d: &str| s.push(spec(k.to_string(), u, r, d));
-    push(
+    add(
+        &mut s,
         "contact.stiffness",
         "N/m^e",
         Positive,
         "penalty stiffness k of the contact force k*delta^e",
     );
-    push(
+    add(
+        &mut s,
         "contact.exponent",
         "1",
         Closed(1.0, 3.0),
         "exponent e of the contact force k*delta^e",
     );
-    push(
+    add(
+        &mut s,
         "contact.damping",
         "N*s/m",
         NonNegative,
         "maximum contact damping, reached at the penetration depth",
     );
-    push(
+    add(
+        &mut s,
         "contact.penetration_depth",
         "m",
         Positive,
         "penetration over which the contact damping ramps up",
     );
-    push(
+    add(
+        &mut s,
         "handle.diameter",
         "m",
         Positive,
         "diameter of the cylindrical handle",
     );
-    push(
+    add(
+        &mut s,
         "dummy.angle_deg",
         "deg",
         Open(0.0, 180.0),
         "angular width of each interaction-dummy patch on the palmar side of a wobbling mass",
     );
-    push(
+    add(
+        &mut s,
         "dummy.length_fraction",
         "1",
         Closed(0.05, 1.0),
         "axial length of each interaction-dummy patch as a fraction of the wobbling-mass length",
     );
-    push(
+    add(
+        &mut s,
         "rig.preload",
         "N",
         Positive,
         "static pull on the handle towards the finger",
     );
-    push(
+    add(
+        &mut s,
         "rig.amplitude",
         "N",
         Positive,
         "amplitude of the harmonic force on the handle",
     );
-    push(
+    add(
+        &mut s,
         "rig.f_min",
         "Hz",
         Positive,
         "lowest frequency of the impedance sweep",
     );
-    push(
+    add(
+        &mut s,
         "rig.f_max",
         "Hz",
         Positive,
         "highest frequency of the impedance sweep",
     );
-    push(
+    add(
+        &mut s,
         "rig.f_step",
         "Hz",
         Positive,
         "frequency step of the impedance sweep",
     );
     for ax in ["x", "y", "z"] {
-        push(
+        add(
+            &mut s,
             &format!("rig.coupling_k_{ax}"),
             "N/m",
             Positive,
@@ -334,14 +361,14 @@ pub fn schema() -> Vec<ParamSpec> {
         );
     }
     for ax in ["x", "y", "z"] {
-        push(
+        add(
+            &mut s,
             &format!("rig.coupling_c_{ax}"),
             "N*s/m",
             NonNegative,
             "damping of the coupling dummy's spring to ground",
         );
     }
-    drop(push);
     // Thumb: CMC and MCP cardans, IP hinge.
     for (k, d) in [
         (
@@ -602,11 +629,7 @@ impl HandParams {
                 Some((leaf, v)) => {
                     let comment = line.find('#').map(|c| &line[c..]).unwrap_or("");
                     // `{:?}` prints the shortest representation that reads back exactly.
-                    out.push_str(
-                        &format!("{leaf} = {v:?}    {comment}")
-                            .trim_end()
-                            .to_string(),
-                    );
+                    out.push_str(format!("{leaf} = {v:?}    {comment}").trim_end());
                 }
                 None => out.push_str(line),
             }

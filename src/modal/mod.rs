@@ -17,8 +17,8 @@ pub mod ordering;
 pub mod participation;
 pub mod reduced;
 pub mod shift;
-pub mod truncation;
 mod spmm;
+pub mod truncation;
 
 pub use craig_bampton::{CbError, CbOptions};
 pub use damping::Damping;

@@ -7,8 +7,8 @@ mod hand_cmd;
 mod mesh_cmd;
 mod modes_cmd;
 mod reduce_cmd;
-mod truncation_cmd;
 mod run_cmd;
+mod truncation_cmd;
 
 use clap::{Parser, Subcommand};
 

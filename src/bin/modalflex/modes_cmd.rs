@@ -434,7 +434,10 @@ fn write_matrices(dir: &Path, model: &Model, mats: &Matrices) -> anyhow::Result<
         // Free-free: a complete matrix bundle for `reduce --matrices`.
         modalflex::modal::bundle::write_nodes_and_sets(dir, &model.mesh)
             .map_err(|e| anyhow::anyhow!("{e}"))?;
-        eprintln!("wrote {}/K.mtx, M.mtx, dofs.csv, nodes.csv, sets/", dir.display());
+        eprintln!(
+            "wrote {}/K.mtx, M.mtx, dofs.csv, nodes.csv, sets/",
+            dir.display()
+        );
     } else {
         eprintln!("wrote {}/K.mtx, M.mtx, dofs.csv", dir.display());
     }
