@@ -307,6 +307,8 @@ pub fn write_csv(study: &TruncationStudy, path: &Path) -> Result<(), TruncationE
 /// reduced DOFs against cutoff (right).
 pub fn write_svg(study: &TruncationStudy, path: &Path) -> Result<(), TruncationError> {
     use plotters::prelude::*;
+    // Text is laid out with the embedded font (no system fonts needed).
+    crate::biodyn::plot::ensure_fonts();
     let e = |x: &dyn std::fmt::Display| TruncationError::Invalid(format!("plot: {x}"));
     let mut out = String::new();
     {
