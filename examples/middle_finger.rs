@@ -8,24 +8,32 @@
 //! rescale of the reductions (`ReducedBody::with_material`), not a new reduction.
 //!
 //! What to look at: the resonance (impedance-magnitude minimum) of each variant, near 50 Hz with
-//! the defaults, and how the flexible one moves with the tissue modulus while the rigid one
-//! stays. The reduced bodies are cached in `target/middle-finger-cache`, so a second run is
+//! the defaults, and how the flexible rig's undamped natural frequencies fall with the tissue
+//! modulus (Rayleigh: less stiffness, same mass, no frequency rises). The impedance minimum is
+//! the most pronounced of those resonances under 30 % tissue damping, so it can jump from one
+//! mode to another as the modulus changes; the natural frequencies cannot. The reduced bodies are cached in `target/middle-finger-cache`, so a second run is
 //! quick. `tests/example_middle_finger.rs` runs [`study`] on an 8 mm mesh.
 
 use modalflex::hand::HandParams;
 use modalflex::hand::build::{Variant, build_rig};
-use modalflex::hand::compare::{layout, reduce_all, run_rig, run_variant};
+use modalflex::hand::compare::{layout, reduce_all, run_rig, run_variant, settle_rig};
+use modalflex::mbs::linearise::linearise;
+use modalflex::mbs::modes::modes;
 use std::path::Path;
 
+/// How many natural frequencies the study keeps.
+pub const N_NATURAL: usize = 6;
+
 /// What the example prints: per variant (name, bodies, DOFs, resonance Hz), the finger mass
-/// (kg), and the flexible resonance (Hz) for each tissue modulus (Pa).
+/// (kg), and for each tissue modulus (Pa) the flexible resonance and natural frequencies (Hz).
 pub struct Study {
     /// (variant, bodies, DOFs, resonance in Hz).
     pub variants: Vec<(&'static str, usize, usize, f64)>,
     /// Finger mass (kg).
     pub finger_mass_kg: f64,
-    /// (tissue modulus in Pa, flexible resonance in Hz).
-    pub modulus: Vec<(f64, f64)>,
+    /// Per tissue modulus: (modulus in Pa, impedance minimum in Hz, the lowest undamped
+    /// natural frequencies of the linearised rig in Hz, ascending).
+    pub modulus: Vec<(f64, f64, Vec<f64>)>,
 }
 
 /// Runs both variants and the tissue-modulus study with the reductions cached in `cache`.
@@ -46,8 +54,11 @@ pub fn study(p: &HandParams, cache: &Path) -> Result<Study, Box<dyn std::error::
     for e in [0.07e6, 0.1e6, 0.15e6, 0.2e6] {
         let mut q = p.clone();
         q.set("tissue.youngs_modulus", e)?;
-        let r = run_rig(&q, &build_rig(&q, Variant::Flexible, &layout(cache))?, &set)?;
-        s.modulus.push((e, r.resonance_hz));
+        let model = build_rig(&q, Variant::Flexible, &layout(cache))?;
+        let r = run_rig(&q, &model, &set)?;
+        let (sys, eq, _) = settle_rig(&q, &model, &set)?;
+        let f = modes(&sys, &linearise(&sys, &eq)?)?.frequencies_hz;
+        s.modulus.push((e, r.resonance_hz, f.into_iter().take(N_NATURAL).collect()));
     }
     Ok(s)
 }
@@ -63,8 +74,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for (v, bodies, dofs, f) in &s.variants {
         println!("{v:8} variant: {bodies} bodies, {dofs} DOFs, resonance {f} Hz");
     }
-    for (e, f) in &s.modulus {
-        println!("flexible, tissue E = {:.2} MPa: resonance {f} Hz", e / 1e6);
+    for (e, f, nat) in &s.modulus {
+        let nat: Vec<String> = nat.iter().map(|x| format!("{x:.1}")).collect();
+        println!(
+            "flexible, tissue E = {:.2} MPa: resonance {f} Hz; natural frequencies {} Hz",
+            e / 1e6,
+            nat.join(", ")
+        );
     }
     Ok(())
 }

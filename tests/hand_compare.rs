@@ -320,3 +320,36 @@ fn fitting_recovers_a_synthetic_target_flexible_by_rescaling_the_reductions() {
         assert_eq!(h.material.unwrap().youngs_modulus, 2.0e5, "{w}");
     }
 }
+
+#[test]
+fn truncation_study_on_the_finger_writes_its_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let defaults = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/models/hand/default.toml")).unwrap();
+    let coarse = defaults
+        .replace("element_size = 0.003 ", "element_size = 0.008 ")
+        .replace("f_step = 1.0 ", "f_step = 5.0 ");
+    let f = dir.path().join("coarse.toml");
+    std::fs::write(&f, coarse).unwrap();
+    let out = dir.path().join("out");
+    let (ok, _, stderr) = run(&[
+        "compare", "--params", f.to_str().unwrap(), "-o", out.to_str().unwrap(), "--cutoffs", "750,1500",
+    ]);
+    assert!(ok, "{stderr}");
+    let csv = std::fs::read_to_string(out.join("truncation.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("cutoff_hz,modes_kept,reduction_s,sweep_s,max_rel_dev,rms_rel_dev,resonance_hz")
+    );
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
+    assert_eq!(rows.len(), 2);
+    // Fewer modes at the lower cutoff; the highest is the reference (zero deviation).
+    assert!(rows[0][1] < rows[1][1], "{rows:?}");
+    assert_eq!(rows[1][4], 0.0);
+    assert!(rows[0][4] > 0.0 && rows[0][5] <= rows[0][4]);
+    for f in ["truncation.svg", "truncation.png"] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["truncation"].as_array().unwrap().len(), 2);
+}

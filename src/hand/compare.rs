@@ -23,7 +23,7 @@ use crate::mbs::bodies::FlexBody;
 use crate::mbs::frf::{FrfOptions, Probe, frf};
 use crate::mbs::linearise::linearise;
 use crate::mbs::model::{BodySpec, FlexSource};
-use crate::mbs::statics::{StaticOptions, solve_statics};
+use crate::mbs::statics::{StaticOptions, StaticResult, solve_statics};
 use crate::mbs::{MbsError, System};
 use crate::modal::reduced::ReducedBody;
 
@@ -256,13 +256,14 @@ pub fn run_rig(
     run_rig_at(p, model, set, &freqs)
 }
 
-/// [`run_rig`] at the given frequencies (Hz).
-pub fn run_rig_at(
+/// Builds the rig's system and brings it to static equilibrium under the preload: what
+/// [`run_rig`] sweeps, for a caller who wants more of the linearised rig (its modes, say).
+/// Returns the system, the equilibrium and the build and statics times (s).
+pub fn settle_rig(
     p: &HandParams,
     model: &HandModel,
     set: &ReducedSet,
-    freqs: &[f64],
-) -> Result<VariantRun, HandError> {
+) -> Result<(System, StaticResult, StageTimes), HandError> {
     let mut timing = StageTimes::default();
     let t = Instant::now();
     let sys: System = match model.variant {
@@ -286,6 +287,17 @@ pub fn run_rig_at(
         },
     )?;
     timing.statics = t.elapsed().as_secs_f64();
+    Ok((sys, eq, timing))
+}
+
+/// [`run_rig`] at the given frequencies (Hz).
+pub fn run_rig_at(
+    p: &HandParams,
+    model: &HandModel,
+    set: &ReducedSet,
+    freqs: &[f64],
+) -> Result<VariantRun, HandError> {
+    let (sys, eq, mut timing) = settle_rig(p, model, set)?;
     let contact_forces = sys
         .contact_states(&eq.state)
         .iter()
