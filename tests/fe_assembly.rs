@@ -7,9 +7,7 @@ mod fe_common;
 use faer::Side;
 use faer::sparse::SparseColMat;
 use fe_common::*;
-use modalflex::fe::assembly::{
-    AssemblyPlan, DofMap, assemble, assemble_reference_triplets, write_matrix_market,
-};
+use modalflex::fe::assembly::{AssemblyPlan, DofMap, assemble, write_matrix_market};
 use modalflex::fe::element::{ElementRules, Shape, Tet4, Tet10, gradients, mesh_volume};
 use modalflex::fe::quadrature::TET_11_KEAST;
 use modalflex::fe::{FeError, Material};

@@ -22,7 +22,7 @@ use super::element::{
 };
 use super::{FeError, Material};
 use crate::mesh::{ElementOrder, TetMesh};
-use faer::sparse::{SparseColMat, SparseColMatRef, SymbolicSparseColMat, Triplet};
+use faer::sparse::{SparseColMat, SparseColMatRef, SymbolicSparseColMat};
 use rayon::prelude::*;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -692,67 +692,6 @@ pub fn assemble(
     dofmap: &DofMap,
 ) -> Result<StiffnessMass, FeError> {
     AssemblyPlan::new(mesh, dofmap)?.assemble(material)
-}
-
-/// Slow serial reference assembly (triplets → `SparseColMat::try_new_from_triplets`) with
-/// the default rules, for tests that check [`AssemblyPlan::assemble`]. Same pattern
-/// (the zero x–y couplings of M are kept as explicit entries), values equal up to the
-/// summation order.
-#[doc(hidden)]
-pub fn assemble_reference_triplets(
-    mesh: &TetMesh,
-    material: &Material,
-    dofmap: &DofMap,
-) -> Result<StiffnessMass, FeError> {
-    fn run<S: Shape<N>, const N: usize>(
-        mesh: &TetMesh,
-        material: &Material,
-        dofmap: &DofMap,
-    ) -> Result<StiffnessMass, FeError> {
-        let rules = ElementRules::default_for(mesh.order);
-        let (lambda, mu) = (material.lame_lambda(), material.shear_modulus());
-        let mut kt = Vec::new();
-        let mut mt = Vec::new();
-        for e in 0..mesh.n_elements() {
-            let x = mesh.element_coords::<N>(e);
-            let mut k: BlockMatrix<N> = [[[[0.0; 3]; 3]; N]; N];
-            let mut m = [[0.0; N]; N];
-            element_stiffness::<S, N>(&x, lambda, mu, &rules.stiffness, e, &mut k)?;
-            element_mass::<S, N>(&x, material.density, &rules.mass, e, &mut m)?;
-            let conn = mesh.element(e);
-            for a in 0..N {
-                for b in 0..N {
-                    for i in 0..3 {
-                        for j in 0..3 {
-                            if let (Some(r), Some(c)) =
-                                (dofmap.free_dof(conn[a], i), dofmap.free_dof(conn[b], j))
-                            {
-                                kt.push(Triplet::new(r, c, k[a][b][i][j]));
-                                mt.push(Triplet::new(r, c, if i == j { m[a][b] } else { 0.0 }));
-                            }
-                        }
-                    }
-                }
-            }
-        }
-        let n = dofmap.n_free();
-        let err = |e: faer::sparse::CreationError| FeError::Sparse(format!("{e:?}"));
-        Ok((
-            SparseColMat::try_new_from_triplets(n, n, &kt).map_err(err)?,
-            SparseColMat::try_new_from_triplets(n, n, &mt).map_err(err)?,
-        ))
-    }
-    material.validate()?;
-    if dofmap.n_nodes() != mesh.n_nodes() {
-        return Err(FeError::DofMapMismatch {
-            dofmap_nodes: dofmap.n_nodes(),
-            mesh_nodes: mesh.n_nodes(),
-        });
-    }
-    match mesh.order {
-        ElementOrder::Tet4 => run::<Tet4, 4>(mesh, material, dofmap),
-        ElementOrder::Tet10 => run::<Tet10, 10>(mesh, material, dofmap),
-    }
 }
 
 /// Writes a sparse matrix in Matrix Market format, `coordinate real general`: every stored
