@@ -1,6 +1,8 @@
 //! Regression tests for the defects of issue 10 (a code review of the eigen solver, the
-//! element checks and the inputs), one per item, each named after what it guards. Every one
-//! of them failed on the code before the fix (see the issue-10 note for how that was seen).
+//! element checks and the inputs), one per item, each named after what it guards. Each one
+//! that compiles against the code before the fix (commit 6b05d41) was run there, one test at
+//! a time, and failed (the item-3 test uses the new `cluster_beyond_count`/`extend_clusters`
+//! API; its CLI twin in tests/modes_cli.rs failed there).
 
 use faer::sparse::{SparseColMat, Triplet};
 use modalflex::fe::{AssemblyPlan, DofMap, Material, assemble};
@@ -20,30 +22,42 @@ fn tube_mesh(size: f64) -> TetMesh {
     .unwrap()
 }
 
-fn steel_free_free() -> (SparseColMat<usize, f64>, SparseColMat<usize, f64>) {
-    let mesh = tube_mesh(0.004);
+/// K and M of a free-free steel tube (element size in m).
+fn steel_free_free(size: f64) -> (SparseColMat<usize, f64>, SparseColMat<usize, f64>) {
+    let mesh = tube_mesh(size);
     let steel = Material::new(2.1e11, 0.3, 7850.0).unwrap();
     assemble(&mesh, &steel, &DofMap::all_free(mesh.n_nodes())).unwrap()
 }
 
 /// Item 1: rigid-mode eigenvalues are rounding noise of order ε‖K‖/‖M‖, so a free-free steel
 /// body at a low cutoff was refused as "not positive semi-definite" by a tolerance that
-/// shrank with the cutoff.
+/// shrank with the cutoff (−1e-8·λ_c). Whether the noise of a given cutoff's run falls below
+/// that tolerance is a matter of rounding, so several cutoffs are asked: on the code before
+/// the fix 2, 5 and 10 Hz were refused (two "negative" eigenvalues, down to −5.2e-4) and
+/// 30 Hz passed.
 #[test]
 fn free_free_steel_tube_at_a_low_cutoff_keeps_its_rigid_modes() {
-    let (k, m) = steel_free_free();
-    let sel = ModeSelection::BelowFrequency { max_hz: 30.0 };
-    let modes = solve(k.as_ref(), m.as_ref(), sel, &EigenOptions::default()).unwrap();
-    assert_eq!(modes.sturm_count, Some(6));
-    assert_eq!(modes.len(), 6);
-    assert!(modes.frequencies_hz().iter().all(|&f| f < 1.0));
+    let (k, m) = steel_free_free(0.004);
+    for max_hz in [2.0, 5.0, 10.0, 30.0] {
+        let sel = ModeSelection::BelowFrequency { max_hz };
+        let modes = solve(k.as_ref(), m.as_ref(), sel, &EigenOptions::default())
+            .unwrap_or_else(|e| panic!("{max_hz} Hz: {e}"));
+        assert_eq!(modes.sturm_count, Some(6), "{max_hz} Hz");
+        assert_eq!(modes.len(), 6, "{max_hz} Hz");
+        assert!(
+            modes.frequencies_hz().iter().all(|&f| f < 1.0),
+            "{max_hz} Hz"
+        );
+    }
 }
 
-/// Item 2: a cutoff inside the rigid-mode noise band ran 32 Lanczos runs and then failed
-/// with "inertia counts are not monotone"; it is now refused at once with a named option.
+/// Item 2: a cutoff inside the rigid-mode noise band was not refused: the walk ran Lanczos
+/// run after run and then failed obscurely (the issue saw "inertia counts are not monotone"
+/// after 37 s; on this coarse tube the code before the fix failed with a dense
+/// `NoConvergence` after 11 s). It is now refused at once with a named option.
 #[test]
 fn cutoff_inside_the_rigid_mode_noise_is_refused_up_front() {
-    let (k, m) = steel_free_free();
+    let (k, m) = steel_free_free(0.008);
     let sel = ModeSelection::BelowFrequency { max_hz: 0.001 };
     let t = std::time::Instant::now();
     match solve(k.as_ref(), m.as_ref(), sel, &EigenOptions::default()) {
@@ -59,8 +73,9 @@ fn cutoff_inside_the_rigid_mode_noise_is_refused_up_front() {
 }
 
 /// Item 3: `Lowest { count }` could keep one mode of an exactly degenerate pair (which one
-/// depended on the seed). The library reports the cut (and returns the whole cluster with
-/// `extend_clusters`, which `modes --count` sets: tests/modes_cli.rs).
+/// depended on the seed) without a word. The library now reports the cut
+/// (`cluster_beyond_count`) and returns the whole cluster with `extend_clusters`; `modes
+/// --count` reports it (tests/modes_cli.rs).
 #[test]
 fn count_never_cuts_a_degenerate_pair_silently() {
     // The generated tube is exactly C_n-symmetric: its bending modes come in exact pairs.
@@ -161,7 +176,7 @@ fn tet10_with_an_inverted_corner_is_refused_by_the_assembly_plan() {
 /// Item 10: a cutoff whose λ = (2πf)² overflows gave "singular at sigma = inf".
 #[test]
 fn an_infinite_cutoff_eigenvalue_is_refused_by_name() {
-    let (k, m) = steel_free_free();
+    let (k, m) = steel_free_free(0.008);
     let sel = ModeSelection::BelowFrequency { max_hz: 1e200 };
     match solve(k.as_ref(), m.as_ref(), sel, &EigenOptions::default()) {
         Err(EigenError::InvalidOption {
@@ -174,11 +189,12 @@ fn an_infinite_cutoff_eigenvalue_is_refused_by_name() {
     }
 }
 
-/// Item 11: `eigen::solve` multiplies by both triangles; a lower-triangle-only M gave wrong
-/// modes. It is now refused.
+/// Item 11: `eigen::solve` multiplies by both triangles; a lower-triangle-only M was taken
+/// as given (on this tube the code before the fix ran 20 s and failed with a dense
+/// `NoConvergence`; wrong modes where it converged). It is now refused up front.
 #[test]
 fn a_lower_triangle_only_mass_is_refused() {
-    let mesh = tube_mesh(0.006);
+    let mesh = tube_mesh(0.008);
     let dm = DofMap::fixing_sets(&mesh, &["bore"]).unwrap();
     let (k, m) = assemble(&mesh, &Material::new(1e6, 0.45, 1050.0).unwrap(), &dm).unwrap();
     let mut lower = Vec::new();
@@ -191,7 +207,7 @@ fn a_lower_triangle_only_mass_is_refused() {
     }
     let ml =
         SparseColMat::<usize, f64>::try_new_from_triplets(m.nrows(), m.ncols(), &lower).unwrap();
-    let sel = ModeSelection::BelowFrequency { max_hz: 1500.0 };
+    let sel = ModeSelection::BelowFrequency { max_hz: 600.0 };
     match solve(k.as_ref(), ml.as_ref(), sel, &EigenOptions::default()) {
         Err(EigenError::Shape(msg)) => assert!(msg.contains("symmetric"), "{msg}"),
         other => panic!("{:?}", other.map(|m| m.len())),
