@@ -513,12 +513,16 @@ fn mean_position(mesh: &TetMesh, dofmap: &DofMap) -> [f64; 3] {
     c
 }
 
+/// The directory `path` is in (`.` for a bare file name).
+fn parent_dir(path: &Path) -> &Path {
+    path.parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."))
+}
+
 /// The directory an output goes to must exist (checked before any work is done).
 fn check_parent(path: &Path) -> anyhow::Result<()> {
-    let parent = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
+    let parent = parent_dir(path);
     if !parent.is_dir() {
         bail!(
             "cannot write {}: directory {} does not exist",
@@ -541,10 +545,7 @@ fn check_output_dir(dir: &Path) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let parent = dir
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
+    let parent = parent_dir(dir);
     if !parent.is_dir() {
         bail!(
             "--export-matrices {}: cannot create it, directory {} does not exist",

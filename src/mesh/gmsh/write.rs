@@ -156,6 +156,14 @@ fn plan(mesh: &TetMesh) -> Result<Plan, MeshError> {
     })
 }
 
+/// Gmsh element types of the tetrahedra and of their faces: (4, 2) or (11, 9).
+fn element_types(order: ElementOrder) -> (i32, i32) {
+    match order {
+        ElementOrder::Tet4 => (4, 2),
+        ElementOrder::Tet10 => (11, 9),
+    }
+}
+
 fn write_header(w: &mut dyn Write, version: &str, groups: &[Group]) -> std::io::Result<()> {
     writeln!(w, "$MeshFormat\n{version} 0 8\n$EndMeshFormat")?;
     if !groups.is_empty() {
@@ -196,10 +204,7 @@ fn write_nodes_of(w: &mut dyn Write, conn: &[usize]) -> std::io::Result<()> {
 pub fn write_msh41(mesh: &TetMesh, path: &Path) -> Result<(), MeshError> {
     let plan = plan(mesh)?;
     let npf = mesh.order.nodes_per_face();
-    let (tet_type, tri_type) = match mesh.order {
-        ElementOrder::Tet4 => (4, 2),
-        ElementOrder::Tet10 => (11, 9),
-    };
+    let (tet_type, tri_type) = element_types(mesh.order);
     crate::io::write_atomic(path, |w| {
         write_header(w, "4.1", &plan.groups)?;
         let b = bbox(mesh);
@@ -310,10 +315,7 @@ pub fn write_msh41(mesh: &TetMesh, path: &Path) -> Result<(), MeshError> {
 pub fn write_msh22(mesh: &TetMesh, path: &Path) -> Result<(), MeshError> {
     let plan = plan(mesh)?;
     let npf = mesh.order.nodes_per_face();
-    let (tet_type, tri_type) = match mesh.order {
-        ElementOrder::Tet4 => (4, 2),
-        ElementOrder::Tet10 => (11, 9),
-    };
+    let (tet_type, tri_type) = element_types(mesh.order);
     crate::io::write_atomic(path, |w| {
         write_header(w, "2.2", &plan.groups)?;
         writeln!(w, "$Nodes\n{}", mesh.n_nodes())?;
