@@ -48,7 +48,13 @@ fn every_parameter_has_a_unit_and_a_description() {
 
 #[test]
 fn a_missing_key_is_named() {
-    let text = DEFAULT.replace("youngs_modulus = 1.0e5", "");
+    // Drop the whole `youngs_modulus = ...` line of [tissue], whatever its value.
+    let text: String = DEFAULT
+        .lines()
+        .filter(|l| !l.starts_with("youngs_modulus ="))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    assert_eq!(text.lines().count() + 1, DEFAULT.lines().count());
     let e = HandParams::from_toml_str(&text, "h.toml").unwrap_err();
     assert!(matches!(e, ParamError::Missing { .. }), "{e}");
     assert!(e.to_string().contains("tissue.youngs_modulus"), "{e}");
