@@ -51,7 +51,11 @@ fn compare_once(p: &HandParams, cache: &Path) -> (f64, [f64; 5], Vec<(String, us
         st[3] += r.timing.statics;
         st[4] += r.timing.sweep;
         if v == Variant::Flexible {
-            modes = r.reduced.iter().map(|w| (w.body.clone(), w.modes_kept)).collect();
+            modes = r
+                .reduced
+                .iter()
+                .map(|w| (w.body.clone(), w.modes_kept))
+                .collect();
         }
     }
     (t.elapsed().as_secs_f64(), st, modes)
@@ -91,7 +95,9 @@ fn main() {
         let dir = tempfile::tempdir().expect("temp dir");
         compare_once(&p, dir.path());
         let before = load();
-        let runs: Vec<_> = (0..repeat(3)).map(|_| compare_once(&p, dir.path())).collect();
+        let runs: Vec<_> = (0..repeat(3))
+            .map(|_| compare_once(&p, dir.path()))
+            .collect();
         report("compare-cached", &runs, &before);
     }
     if want("hand-flexible") {

@@ -46,7 +46,8 @@ pub fn study(p: &HandParams, cache: &Path) -> Result<Study, Box<dyn std::error::
     for v in [Variant::Rigid, Variant::Flexible] {
         let r = run_variant(p, v, cache, &|m| eprintln!("{m}"))?;
         s.finger_mass_kg = r.finger_mass_kg;
-        s.variants.push((v.name(), r.bodies, r.dofs, r.resonance_hz));
+        s.variants
+            .push((v.name(), r.bodies, r.dofs, r.resonance_hz));
     }
     // Reduce once (or read the cache), then rescale for each modulus.
     let model = build_rig(p, Variant::Flexible, &layout(cache))?;
@@ -58,7 +59,8 @@ pub fn study(p: &HandParams, cache: &Path) -> Result<Study, Box<dyn std::error::
         let r = run_rig(&q, &model, &set)?;
         let (sys, eq, _) = settle_rig(&q, &model, &set)?;
         let f = modes(&sys, &linearise(&sys, &eq)?)?.frequencies_hz;
-        s.modulus.push((e, r.resonance_hz, f.into_iter().take(N_NATURAL).collect()));
+        s.modulus
+            .push((e, r.resonance_hz, f.into_iter().take(N_NATURAL).collect()));
     }
     Ok(s)
 }
@@ -70,7 +72,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         None => HandParams::defaults(),
     };
     let s = study(&p, Path::new("target/middle-finger-cache"))?;
-    println!("finger mass {:.1} g ({})", 1e3 * s.finger_mass_kg, p.source());
+    println!(
+        "finger mass {:.1} g ({})",
+        1e3 * s.finger_mass_kg,
+        p.source()
+    );
     for (v, bodies, dofs, f) in &s.variants {
         println!("{v:8} variant: {bodies} bodies, {dofs} DOFs, resonance {f} Hz");
     }

@@ -324,7 +324,11 @@ fn fitting_recovers_a_synthetic_target_flexible_by_rescaling_the_reductions() {
 #[test]
 fn truncation_study_on_the_finger_writes_its_table() {
     let dir = tempfile::tempdir().unwrap();
-    let defaults = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/models/hand/default.toml")).unwrap();
+    let defaults = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/models/hand/default.toml"
+    ))
+    .unwrap();
     let coarse = defaults
         .replace("element_size = 0.003 ", "element_size = 0.008 ")
         .replace("f_step = 1.0 ", "f_step = 5.0 ");
@@ -332,7 +336,13 @@ fn truncation_study_on_the_finger_writes_its_table() {
     std::fs::write(&f, coarse).unwrap();
     let out = dir.path().join("out");
     let (ok, _, stderr) = run(&[
-        "compare", "--params", f.to_str().unwrap(), "-o", out.to_str().unwrap(), "--cutoffs", "750,1500",
+        "compare",
+        "--params",
+        f.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--cutoffs",
+        "750,1500",
     ]);
     assert!(ok, "{stderr}");
     let csv = std::fs::read_to_string(out.join("truncation.csv")).unwrap();
@@ -341,7 +351,9 @@ fn truncation_study_on_the_finger_writes_its_table() {
         lines.next(),
         Some("cutoff_hz,modes_kept,reduction_s,sweep_s,max_rel_dev,rms_rel_dev,resonance_hz")
     );
-    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|x| x.parse().unwrap()).collect()).collect();
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
     assert_eq!(rows.len(), 2);
     // Fewer modes at the lower cutoff; the highest is the reference (zero deviation).
     assert!(rows[0][1] < rows[1][1], "{rows:?}");
@@ -350,6 +362,7 @@ fn truncation_study_on_the_finger_writes_its_table() {
     for f in ["truncation.svg", "truncation.png"] {
         assert!(out.join(f).is_file(), "{f}");
     }
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s["truncation"].as_array().unwrap().len(), 2);
 }

@@ -244,3 +244,50 @@ fn flexible_rig_with_stiff_tissue_equals_the_rigid_rig() {
         "{m_fe} vs {m_tubes}"
     );
 }
+
+/// Weyl's mode-count estimate against the count the complete eigen solution finds, and the
+/// memory pre-flight refusing, before any reduction, a body whose mode shapes cannot fit.
+#[test]
+fn weyl_estimate_matches_the_mode_count_and_an_impossible_reduction_is_refused_at_once() {
+    use modalflex::hand::compare::{reduce_all, weyl_modes};
+    // A fine-enough mesh of one small body: the middle finger's distal wobbling mass, 2.5 mm.
+    let mut p = HandParams::defaults();
+    p.set("mesh.element_size", 0.0025).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let rig = build_rig(&p, Variant::Flexible, &layout(dir.path())).unwrap();
+    rig.write_meshes().unwrap();
+    let w = rig
+        .wobbling_masses
+        .iter()
+        .find(|w| w.body == "middle_distal_wm")
+        .unwrap();
+    let rb = w
+        .spec
+        .reduce(&modalflex::modal::EigenOptions::default())
+        .unwrap();
+    let m = rb.material().unwrap();
+    // The body's own volume from its mass (the tube incl. its tip), not a re-derivation.
+    let v = rb.mass_kg() / m.density;
+    let est = weyl_modes(v, &m, 1500.0);
+    let found = rb.n_modes() as f64;
+    eprintln!("middle distal, 2.5 mm: Weyl {est:.0}, found {found}");
+    assert!(
+        (found / est - 1.0).abs() < 0.25,
+        "Weyl {est:.0} vs found {found} modes"
+    );
+
+    // 10 Pa tissue: ~10^9 modes; refused in well under a second, naming a body.
+    p.set("tissue.youngs_modulus", 10.0).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let rig = build_rig(&p, Variant::Flexible, &layout(dir.path())).unwrap();
+    let t = std::time::Instant::now();
+    let e = reduce_all(&rig, &|_| {})
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(t.elapsed().as_secs_f64() < 5.0, "{e}");
+    assert!(
+        e.contains("_wm") && e.contains("GB") && e.contains("Weyl"),
+        "{e}"
+    );
+}

@@ -171,7 +171,9 @@ impl HandModel {
     /// Generates the wobbling-mass meshes and writes them (Gmsh 4.1) to the paths their specs
     /// name (atomically); an existing file with the same mesh is left untouched, so its hash and
     /// the cached reductions stay valid.
-    pub fn write_meshes(&self) -> Result<(), HandError> {
+    /// Returns each wobbling mass's node count, in the order of `wobbling_masses`.
+    pub fn write_meshes(&self) -> Result<Vec<usize>, HandError> {
+        let mut counts = Vec::with_capacity(self.wobbling_masses.len());
         for w in &self.wobbling_masses {
             let mesh = w.recipe.mesh().map_err(|source| HandError::Mesh {
                 body: w.body.clone(),
@@ -185,6 +187,7 @@ impl HandModel {
                     source,
                 })?;
             }
+            counts.push(mesh.nodes().len());
             // Unchanged content keeps the file (and so its hash, and the cache) as it is.
             if let Ok(old) = crate::mesh::gmsh::read_msh(&w.spec.mesh)
                 && old.nodes() == mesh.nodes()
@@ -200,7 +203,7 @@ impl HandModel {
                 }
             })?;
         }
-        Ok(())
+        Ok(counts)
     }
 }
 

@@ -129,8 +129,9 @@ pub fn reduce_all(
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<(ReducedSet, f64, f64), HandError> {
     let t = Instant::now();
-    model.write_meshes()?;
+    let nodes = model.write_meshes()?;
     let meshing = t.elapsed().as_secs_f64();
+    check_memory(model, &nodes)?;
     let t = Instant::now();
     for w in &model.wobbling_masses {
         if let Some(d) = w.cache.parent()
@@ -187,6 +188,93 @@ pub fn reduce_all(
         set.bodies.insert(name, (Arc::new(rb), info));
     }
     Ok((set, meshing, t.elapsed().as_secs_f64()))
+}
+
+/// Weyl's estimate of the number of elastic modes below `f_hz` of a body of volume `v` (m³):
+/// N ≈ (4π/3)·V·f³·(2/c_s³ + 1/c_p³), c_s and c_p the shear and pressure wave speeds (the
+/// leading term of the elastic Weyl law; the boundary conditions enter only at the next order).
+/// On the defaults' middle proximal wobbling mass it gives 793 against the 746 found.
+pub fn weyl_modes(v: f64, m: &crate::fe::Material, f_hz: f64) -> f64 {
+    let (e, nu, rho) = (m.youngs_modulus, m.poisson_ratio, m.density);
+    let cs = (e / (2.0 * (1.0 + nu)) / rho).sqrt();
+    let cp = (e * (1.0 - nu) / ((1.0 + nu) * (1.0 - 2.0 * nu)) / rho).sqrt();
+    4.0 * std::f64::consts::PI / 3.0 * v * f_hz.powi(3) * (2.0 / cs.powi(3) + 1.0 / cp.powi(3))
+}
+
+/// Volume of a wobbling mass's mesh recipe (m³).
+fn recipe_volume(r: &super::build::MeshRecipe) -> f64 {
+    match r {
+        super::build::MeshRecipe::Tube(t) => {
+            std::f64::consts::FRAC_PI_4
+                * (t.outer_diameter.powi(2) - t.inner_diameter.powi(2))
+                * t.length
+        }
+        super::build::MeshRecipe::Block(b) => {
+            let c: f64 = (0..3).map(|i| b.cavity_max[i] - b.cavity_min[i]).product();
+            b.outer.lx * b.outer.ly * b.outer.lz - c
+        }
+    }
+}
+
+/// Available memory (bytes) from `/proc/meminfo`, if the system says.
+fn available_memory() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024.0)
+}
+
+/// Refuses, before any reduction, a wobbling mass whose mode shapes alone cannot fit in the
+/// available memory: the Craig–Bampton basis holds every kept mode at every FE DOF, and the
+/// solver a second copy while it refines them (2 × 8 bytes × DOFs × modes). Soft tissue makes
+/// this real: the defaults' palm block (about 3·10⁵ DOFs) has some 10⁴ modes below 1500 Hz.
+/// Bodies already in the cache are not checked.
+fn check_memory(model: &HandModel, nodes: &[usize]) -> Result<(), HandError> {
+    let Some(avail) = available_memory() else {
+        return Ok(());
+    };
+    for (w, n) in model.wobbling_masses.iter().zip(nodes) {
+        if is_cached(w) {
+            continue;
+        }
+        let dofs = 3.0 * *n as f64;
+        let modes = weyl_modes(
+            recipe_volume(&w.recipe),
+            &w.spec.material,
+            w.spec.max_freq_hz,
+        );
+        let need = 2.0 * 8.0 * dofs * modes;
+        if need > avail {
+            return Err(HandError::Reduction {
+                body: w.body.clone(),
+                message: format!(
+                    "about {modes:.0} modes below {} Hz (Weyl's estimate) on {dofs:.0} FE DOFs need \
+                     about {:.1} GB for the mode shapes, more than the {:.1} GB available; raise \
+                     mesh.element_size, lower reduction.cutoff (modes grow as cutoff^3) or use a \
+                     stiffer tissue.youngs_modulus (modes fall as E^-1.5)",
+                    w.spec.max_freq_hz,
+                    need / 1e9,
+                    avail / 1e9
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Whether `w`'s cache file holds its reduction (provenance key matches); reads the file
+/// without the mode shapes.
+fn is_cached(w: &super::build::WobblingMassMesh) -> bool {
+    let Ok(key) = w.spec.key() else { return false };
+    w.cache.exists()
+        && crate::modal::mfb::read(
+            &w.cache,
+            &crate::modal::mfb::ReadOptions {
+                shapes: false,
+                ..Default::default()
+            },
+        )
+        .is_ok_and(|b| b.provenance().key_sha256 == key)
 }
 
 /// The flexible bodies of an evaluation: the base reductions rescaled to the parameters'
