@@ -4,9 +4,11 @@
 
 use nalgebra::{Isometry3, Matrix3, Vector3};
 use std::f64::consts::PI;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
+use super::ffr::FfrInertia;
 use super::{Result, invalid};
+use crate::modal::reduced::ReducedBody;
 
 /// Mass properties: mass (kg), centre of mass in body axes (m), inertia about the centre of
 /// mass in body axes (kg·m²).
@@ -180,17 +182,21 @@ impl Shape {
 }
 
 /// A Craig–Bampton body in the floating frame of reference, reduced to what the solver
-/// needs (built from a `modal::ReducedBody` or, in tests, from raw data).
+/// needs (built from a `modal::ReducedBody` by [`super::flexible::from_reduced`]).
 ///
 /// The frame sits at the body's centre of mass with the mesh axes. Its six rigid motions are
 /// those of a rigid body with [`FlexBody::mass`]; the elastic coordinates ξ_j are the elastic
 /// orthonormal modes (X ᵀ M_r X = I, Xᵀ K_r X = diag λ), mass-orthogonal to the rigid modes,
 /// so the frame is a mean-axis frame: translation-elastic and rotation-elastic inertia
-/// coupling vanish at the undeformed state (Shabana's invariants I³ = I⁴ = 0). Terms
-/// quadratic in the modal coordinates or in ξ·ω (invariants I⁵, I⁸, I⁹: deformation-dependent
-/// inertia, centrifugal and Coriolis coupling of the modes) are left out — the "partial
-/// coupling" of commercial codes — so that linearised at rest the body is exactly the CB
-/// superelement.
+/// coupling vanish at the undeformed state (Shabana's invariants I³ = I⁴ = 0), and linearised
+/// at rest the body is exactly the CB superelement.
+///
+/// Time integration uses the full floating-frame inertia (deformation-dependent inertia,
+/// centrifugal and Coriolis coupling: invariants I1–I9, see [`super::ffr`]) computed on
+/// first use from the reduced body's invariants ([`FlexBody::ffr_inertia`]). A body without
+/// invariants (lumped or rotational-DOF mass, a bundle without shapes) falls back to the
+/// partial coupling (rigid inertia of the frame + unit modal mass), and the transient says
+/// so.
 #[derive(Clone, Debug)]
 pub struct FlexBody {
     /// Mass properties of the undeformed body in mesh axes (centre of mass in the mesh frame).
@@ -210,6 +216,23 @@ pub struct FlexBody {
     pub phi: faer::Mat<f64>,
     /// Where the body came from (file, cache), for reports.
     pub source: String,
+    /// The reduced body whose invariants give the full floating-frame inertia.
+    pub(crate) reduced: ReducedSource,
+    /// The floating-frame inertia, computed on first use (or why there is none).
+    pub(crate) ffr: OnceLock<std::result::Result<Arc<FfrInertia>, String>>,
+}
+
+/// The reduced body a [`FlexBody`] keeps for its invariants (printed as a summary).
+#[derive(Clone, Default)]
+pub(crate) struct ReducedSource(pub Option<Arc<ReducedBody>>);
+
+impl std::fmt::Debug for ReducedSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.0 {
+            Some(rb) => write!(f, "ReducedBody({} coordinates)", rb.n_coordinates()),
+            None => write!(f, "None"),
+        }
+    }
 }
 
 impl FlexBody {
@@ -221,6 +244,21 @@ impl FlexBody {
     pub fn n_interfaces(&self) -> usize {
         self.interface_names.len()
     }
+    /// The full floating-frame inertia (computed on first use from the reduced body's
+    /// invariants, which may take seconds for thousands of modes), or why there is none.
+    pub fn ffr_inertia(&self) -> std::result::Result<&FfrInertia, &str> {
+        self.ffr
+            .get_or_init(|| match &self.reduced.0 {
+                Some(rb) => {
+                    FfrInertia::new(rb.clone(), self.mass.com, self.n_modes()).map(Arc::new)
+                }
+                None => Err("the body was not built from a reduced body with invariants".into()),
+            })
+            .as_ref()
+            .map(|a| a.as_ref())
+            .map_err(|e| e.as_str())
+    }
+
     /// Checks shapes and values; `item` names the body.
     pub fn validate(&self, item: &str) -> Result<()> {
         self.mass.validate(item)?;

@@ -12,17 +12,36 @@
 //! the frame: use α = 0 for a floating body (the `cb` docs recommend the same).
 
 use std::path::Path;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 use faer::Mat;
 use nalgebra::{Matrix3, Vector3};
 
-use super::bodies::{FlexBody, MassProperties};
+use super::bodies::{FlexBody, MassProperties, ReducedSource};
 use super::{MbsError, Result};
 use crate::modal::reduced::ReducedBody;
 
 /// Converts a reduced body; `body` names it in errors, `source` describes where it came from.
+/// The solver keeps a copy of the reduced body (when it has shape moments) for the full
+/// floating-frame inertia of time integration, computed from its invariants on first use;
+/// [`from_reduced_arc`] shares it instead of copying.
 pub fn from_reduced(body: &str, rb: &ReducedBody, source: &str) -> Result<FlexBody> {
+    let keep = rb.shape_moments().map(|_| Arc::new(rb.clone()));
+    convert(body, rb, source, keep)
+}
+
+/// As [`from_reduced`], sharing the reduced body (no copy).
+pub fn from_reduced_arc(body: &str, rb: Arc<ReducedBody>, source: &str) -> Result<FlexBody> {
+    let keep = rb.shape_moments().map(|_| rb.clone());
+    convert(body, &rb, source, keep)
+}
+
+fn convert(
+    body: &str,
+    rb: &ReducedBody,
+    source: &str,
+    keep: Option<Arc<ReducedBody>>,
+) -> Result<FlexBody> {
     let err = |m: String| MbsError::Flexible {
         body: body.to_string(),
         message: m,
@@ -69,6 +88,8 @@ pub fn from_reduced(body: &str, rb: &ReducedBody, source: &str) -> Result<FlexBo
         loss_factor: rb.loss_factor(),
         phi,
         source: source.to_string(),
+        reduced: ReducedSource(keep),
+        ffr: OnceLock::new(),
     })
 }
 
@@ -85,9 +106,9 @@ pub fn load_mfb(body: &str, path: &Path) -> Result<Arc<FlexBody>> {
         body: body.to_string(),
         message: format!("cannot read {}: {e}", path.display()),
     })?;
-    Ok(Arc::new(from_reduced(
+    Ok(Arc::new(from_reduced_arc(
         body,
-        &rb,
+        Arc::new(rb),
         &path.display().to_string(),
     )?))
 }

@@ -454,6 +454,7 @@ fn hybrid_at(
             d: modal_diagonal(&f.lambda, &f.zeta, f.loss, w),
             couple: Coupling::Dense((*b).clone()),
             xi_off: f.xi_off,
+            frame: None,
         })
         .collect();
     let by_c: Vec<c64> = by.iter().map(|v| c64::new(*v, 0.0)).collect();

@@ -17,7 +17,8 @@
 //!   apparent stiffness) by one complex solve per frequency, parallel over frequencies, with
 //!   each flexible body's modal coordinates condensed onto its interfaces per frequency;
 //! - [`integrate`]: generalised-α (Chung–Hulbert) time integration, index 3 with Lagrange
-//!   multipliers and a Lie-group rotation update.
+//!   multipliers and a Lie-group rotation update; flexible bodies with the full
+//!   floating-frame inertia of [`ffr`] (Shabana's invariants I1–I9).
 //!
 //! Model files (TOML, [`model`]) describe all of it; [`run`] executes a model file's analyses
 //! (the `modalflex run` command).
@@ -42,6 +43,7 @@
 pub mod bodies;
 pub mod contact;
 pub(crate) mod dense;
+pub mod ffr;
 pub mod flexible;
 pub mod forces;
 pub mod frf;

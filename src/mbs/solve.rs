@@ -83,6 +83,19 @@ pub(crate) struct FlexBlock<'a, T> {
     pub couple: Coupling,
     /// Offset of this body's ξ in the concatenated ξ vector.
     pub xi_off: usize,
+    /// Direct coupling of ξ with six rows/columns of y (the body's frame coordinates in a
+    /// time step with the full floating-frame inertia), if any.
+    pub frame: Option<FrameCoupling>,
+}
+
+/// Frame rows of y receive L ξ, ξ rows receive R y_f (y_f = y[off..off + 6]).
+pub(crate) struct FrameCoupling {
+    /// Index of the first of the six frame coordinates in y.
+    pub off: usize,
+    /// L: 6 × n_modes.
+    pub l: Mat<f64>,
+    /// R: n_modes × 6.
+    pub r: Mat<f64>,
 }
 
 /// H = Φ D⁻¹ Φᵀ.
@@ -106,7 +119,10 @@ pub(crate) fn receptance<T: Scalar>(phi: &Mat<f64>, d: &[T]) -> Mat<T> {
     h
 }
 
-/// Solves the hybrid system for given A (n_y × n_y), flexible blocks and right-hand sides;
+/// Solves the hybrid system for given A (n_y × n_y), flexible blocks and right-hand sides.
+/// With a [`FrameCoupling`], ξ = D⁻¹(b_ξ − ΦᵀF − R y_f), so the frame rows gain
+/// −L D⁻¹ R on y_f, −L D⁻¹ Φᵀ on F and −L D⁻¹ b_ξ on the right; the F rows gain Φ D⁻¹ R on
+/// y_f — still exact, O(6·n_modes·(6 + n_w)) more per body;
 /// `b_y` must already have the w rows folded into `b_xi` (see [`fold_w_rows`]).
 /// `h` optionally supplies precomputed receptances per block. Returns (y, ξ), or `None` if
 /// the system is numerically singular.
@@ -165,8 +181,38 @@ pub(crate) fn solve_hybrid<T: Scalar>(
                 s[(off + i, off + j)] = hr[(i, j)];
             }
         }
-        // Φ D⁻¹ b_ξ.
         let ne = f.phi.ncols();
+        if let Some(fc) = &f.frame {
+            let o = fc.off;
+            for a in 0..6 {
+                for k in 0..ne {
+                    let lk = T::from(fc.l[(a, k)]) / f.d[k];
+                    if fc.l[(a, k)] == 0.0 {
+                        continue;
+                    }
+                    for b in 0..6 {
+                        s[(o + a, o + b)] -= lk * T::from(fc.r[(k, b)]);
+                    }
+                    for i in 0..nb {
+                        s[(o + a, off + i)] -= lk * T::from(f.phi[(i, k)]);
+                    }
+                    rhs[(o + a, 0)] -= lk * b_xi[f.xi_off + k];
+                }
+            }
+            for i in 0..nb {
+                for k in 0..ne {
+                    let p = f.phi[(i, k)];
+                    if p == 0.0 {
+                        continue;
+                    }
+                    let pk = T::from(p) / f.d[k];
+                    for b in 0..6 {
+                        s[(off + i, o + b)] += pk * T::from(fc.r[(k, b)]);
+                    }
+                }
+            }
+        }
+        // Φ D⁻¹ b_ξ.
         for i in 0..nb {
             let mut acc = T::from(0.0);
             for k in 0..ne {
@@ -196,6 +242,11 @@ pub(crate) fn solve_hybrid<T: Scalar>(
                 let p = f.phi[(i, k)];
                 if p != 0.0 {
                     acc -= T::from(p) * sol[(off + i, 0)];
+                }
+            }
+            if let Some(fc) = &f.frame {
+                for b in 0..6 {
+                    acc -= T::from(fc.r[(k, b)]) * sol[(fc.off + b, 0)];
                 }
             }
             xi[f.xi_off + k] = acc / f.d[k];
@@ -276,6 +327,7 @@ mod tests {
             d: d.clone(),
             couple: Coupling::Rows(vec![2, 3]),
             xi_off: 0,
+            frame: None,
         };
         let (y, xi) = solve_hybrid(&a, &[blk], &bx, &bx2, None).unwrap();
         assert!((y[0] - u[(0, 0)]).abs() < 1e-13 && (y[1] - u[(1, 0)]).abs() < 1e-13);
@@ -286,6 +338,73 @@ mod tests {
         for i in 0..2 {
             let w: f64 = (0..5).map(|k| phi[(i, k)] * xi[k]).sum();
             assert!((y[2 + i] - w).abs() < 1e-13);
+        }
+    }
+
+    #[test]
+    fn hybrid_with_frame_coupling_equals_dense() {
+        // y: 6 frame unknowns (0..6) + 2 w rows (6, 7); 4 modes; L, R non-symmetric.
+        let ny = 8;
+        let ne = 4;
+        let phi = Mat::from_fn(2, ne, |i, k| {
+            ((i + 2) as f64 * 0.41 + k as f64 * 0.23).cos()
+        });
+        let d: Vec<f64> = (0..ne).map(|k| 4.0 + 0.5 * k as f64).collect();
+        let a = Mat::from_fn(ny, ny, |i, j| {
+            if i == j {
+                6.0 + i as f64
+            } else {
+                0.2 / (1.0 + i as f64 + 2.0 * j as f64)
+            }
+        });
+        let l = Mat::from_fn(6, ne, |i, k| 0.1 * ((i * 3 + k) as f64).sin());
+        let r = Mat::from_fn(ne, 6, |k, i| 0.07 * ((i + 5 * k) as f64).cos());
+        let by: Vec<f64> = (0..ny).map(|i| 0.3 * i as f64 - 1.0).collect();
+        let bxi: Vec<f64> = (0..ne).map(|k| 0.2 - 0.1 * k as f64).collect();
+        // Dense on (y0..y5, ξ) with w = Φξ.
+        let nu = 6 + ne;
+        let t = Mat::from_fn(ny, nu, |i, j| {
+            if i < 6 {
+                if i == j { 1.0 } else { 0.0 }
+            } else if j >= 6 {
+                phi[(i - 6, j - 6)]
+            } else {
+                0.0
+            }
+        });
+        let mut full = t.transpose() * &a * &t;
+        for k in 0..ne {
+            full[(6 + k, 6 + k)] += d[k];
+            for i in 0..6 {
+                full[(i, 6 + k)] += l[(i, k)];
+                full[(6 + k, i)] += r[(k, i)];
+            }
+        }
+        let by_t = t.transpose() * Mat::from_fn(ny, 1, |i, _| by[i]);
+        let rhs = Mat::from_fn(nu, 1, |i, _| {
+            by_t[(i, 0)] + if i >= 6 { bxi[i - 6] } else { 0.0 }
+        });
+        let u = crate::mbs::dense::solve(full, rhs).unwrap();
+        let (mut bx, mut bx2) = (by.clone(), bxi.clone());
+        fold_w_rows(&mut bx, &mut bx2, &phi, 6, 0);
+        let blk = FlexBlock {
+            phi: &phi,
+            d,
+            couple: Coupling::Rows(vec![6, 7]),
+            xi_off: 0,
+            frame: Some(FrameCoupling { off: 0, l, r }),
+        };
+        let (y, xi) = solve_hybrid(&a, &[blk], &bx, &bx2, None).unwrap();
+        for i in 0..6 {
+            assert!(
+                (y[i] - u[(i, 0)]).abs() < 1e-13,
+                "{i}: {} {}",
+                y[i],
+                u[(i, 0)]
+            );
+        }
+        for k in 0..ne {
+            assert!((xi[k] - u[(6 + k, 0)]).abs() < 1e-13);
         }
     }
 }

@@ -147,6 +147,7 @@ pub fn solve_statics_from(
                 d: f.data.lambda.clone(),
                 couple: Coupling::Rows((f.w_off..f.w_off + 6 * f.data.n_interfaces()).collect()),
                 xi_off: f.xi_off,
+                frame: None,
             });
         }
         let Some((dy, dxi)) = solve_hybrid(&a, &blocks, &by, &bxi, None) else {

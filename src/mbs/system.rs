@@ -1060,6 +1060,18 @@ impl System {
         for (b, body) in self.bodies.iter().enumerate() {
             let (m, _) = body.mass_inertia();
             e -= m * self.gravity.dot(&st.x[b]);
+            // A flexible body's first moment S = I2 + Σ I3_j ξ_j about its frame origin
+            // (zero to rounding for cb's mean-axis modes).
+            if let Some(f) = self.flex_slot(b)
+                && let Some(fi) = self.slot_ffr(f)
+            {
+                let n = f.data.n_modes();
+                let mut sm = fi.s0;
+                for k in 0..n {
+                    sm += fi.i3[k] * st.xi[f.xi_off + k];
+                }
+                e -= self.gravity.dot(&(st.q[b] * sm));
+            }
         }
         for (ji, j) in self.joints.iter().enumerate() {
             if j.springs.is_empty() {
@@ -1108,14 +1120,64 @@ impl System {
         e
     }
 
-    /// Kinetic energy (J) of the rigid motion of every body and the modal rates ½Σξ̇².
+    /// The full floating-frame inertia of a flexible slot, if its body has invariants.
+    fn slot_ffr<'a>(&self, f: &'a FlexSlot) -> Option<&'a super::ffr::FfrInertia> {
+        f.data.ffr_inertia().ok()
+    }
+
+    /// Kinetic energy (J): ½mv² + ½ωᵀJω of rigid bodies; for flexible bodies the full
+    /// floating-frame kinetic energy ([`super::ffr`]) when they have invariants (computed
+    /// on first use), else the partial-coupling one (rigid motion + ½Σξ̇²).
     pub fn kinetic_energy(&self, st: &State) -> f64 {
         let mut e = 0.0;
         for (b, body) in self.bodies.iter().enumerate() {
+            if let Some(f) = self.flex_slot(b)
+                && let Some(fi) = self.slot_ffr(f)
+            {
+                let n = f.data.n_modes();
+                let xd = &st.xi_dot[f.xi_off..f.xi_off + n];
+                let t = fi.terms(&st.xi[f.xi_off..f.xi_off + n], xd);
+                let a = st.q[b].to_rotation_matrix().into_inner();
+                e += fi.kinetic_energy(&t, &a, &st.v[b], &st.w[b], xd);
+                continue;
+            }
             let (m, j) = body.mass_inertia();
             e += 0.5 * m * st.v[b].norm_squared() + 0.5 * st.w[b].dot(&(j * st.w[b]));
+            if let Some(f) = self.flex_slot(b) {
+                let n = f.data.n_modes();
+                e += 0.5
+                    * st.xi_dot[f.xi_off..f.xi_off + n]
+                        .iter()
+                        .map(|v| v * v)
+                        .sum::<f64>();
+            }
         }
-        e + 0.5 * st.xi_dot.iter().map(|v| v * v).sum::<f64>()
+        e
+    }
+
+    /// Linear momentum (N·s) and angular momentum about the world origin (N·m·s) of the
+    /// system, world axes; flexible bodies as in [`System::kinetic_energy`].
+    pub fn momenta(&self, st: &State) -> (Vector3<f64>, Vector3<f64>) {
+        let (mut p, mut h) = (Vector3::zeros(), Vector3::zeros());
+        for (b, body) in self.bodies.iter().enumerate() {
+            let a = st.q[b].to_rotation_matrix().into_inner();
+            if let Some(f) = self.flex_slot(b)
+                && let Some(fi) = self.slot_ffr(f)
+            {
+                let n = f.data.n_modes();
+                let xd = &st.xi_dot[f.xi_off..f.xi_off + n];
+                let t = fi.terms(&st.xi[f.xi_off..f.xi_off + n], xd);
+                let (pb, hb) = fi.momenta(&t, &st.x[b], &a, &st.v[b], &st.w[b], xd);
+                p += pb;
+                h += hb;
+                continue;
+            }
+            let (m, j) = body.mass_inertia();
+            let pb = m * st.v[b];
+            p += pb;
+            h += st.x[b].cross(&pb) + a * (j * st.w[b]);
+        }
+        (p, h)
     }
 
     /// Mass matrix on x (n_x × n_x): diag(m I, J_c) per body; interface rows are zero (their
