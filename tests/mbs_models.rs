@@ -461,3 +461,41 @@ fn finger_flexible_model_equals_cb_assembly_in_joint_angles() {
         );
     }
 }
+
+#[test]
+fn transient_inertia_and_deformation_options_are_checked() {
+    let body = "[[bodies]]\nname = \"b\"\nmass = 1.0\ninertia = [1.0, 1.0, 1.0]\n[transient]\nduration_s = 0.01\nstep_s = 0.001\n";
+    let run = |text: &str| {
+        let m = modalflex::mbs::model::parse_model(text, Path::new("t.toml")).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let r = modalflex::mbs::run::run_model(
+            &m,
+            Path::new("."),
+            dir.path(),
+            &mut modalflex::mbs::model::FileFlexSource::default(),
+            0.0,
+        );
+        (r.map_err(|e| e.to_string()), dir)
+    };
+    let (e, _) = run(&format!("{body}flexible_inertia = \"fulll\"\n"));
+    let e = e.unwrap_err();
+    assert!(
+        e.contains("flexible_inertia must be `full` or `partial`, got `fulll`"),
+        "{e}"
+    );
+    let (e, _) = run(&format!(
+        "{body}[[transient.outputs]]\nname = \"d\"\nmarker = \"b.cm\"\ndirection = [1.0, 0.0, 0.0]\nquantity = \"deformation\"\n"
+    ));
+    let e = e.unwrap_err();
+    assert!(
+        e.contains("`deformation` needs an interface marker of a flexible body, `b.cm` is not one"),
+        "{e}"
+    );
+    // Both inertia settings are accepted and reported.
+    for mode in ["full", "partial"] {
+        let (s, dir) = run(&format!("{body}flexible_inertia = \"{mode}\"\n"));
+        let s = s.unwrap();
+        assert_eq!(s["transient"]["flexible_inertia"], mode, "{s}");
+        assert!(dir.path().join("transient.csv").exists());
+    }
+}

@@ -572,6 +572,9 @@ pub struct TransientSpec {
     /// Newton tolerance on the residual, N (default 1e-9).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tolerance: Option<f64>,
+    /// `full` (default: the floating-frame inertia from the invariants) or `partial`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flexible_inertia: Option<String>,
     /// Output columns.
     #[serde(default)]
     pub outputs: Vec<OutputSpec>,
@@ -665,8 +668,10 @@ impl FlexSource for FileFlexSource {
                     cache.display(),
                     if cached { "cache" } else { "reduced" }
                 );
-                Ok(Arc::new(super::flexible::from_reduced(
-                    &spec.name, &rb, &src,
+                Ok(Arc::new(super::flexible::from_reduced_arc(
+                    &spec.name,
+                    Arc::new(rb),
+                    &src,
                 )?))
             }
         }

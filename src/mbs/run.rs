@@ -15,7 +15,7 @@ use nalgebra::Vector3;
 use serde_json::{Value, json};
 
 use super::frf::{FrfOptions, FrfQuantity, Probe, frf, frf_dense};
-use super::integrate::{IntegratorOptions, OutputKind, TransientOutput, integrate};
+use super::integrate::{FlexInertia, IntegratorOptions, OutputKind, TransientOutput, integrate};
 use super::joints::Axis;
 use super::linearise::linearise;
 use super::model::{FileFlexSource, FlexSource, ModelFile, OutputSpec, ProbeSpec, read_model};
@@ -99,11 +99,22 @@ pub fn outputs(sys: &System, specs: &[OutputSpec]) -> Result<Vec<TransientOutput
                 "velocity" => OutputKind::Velocity(mk, d),
                 "acceleration" => OutputKind::Acceleration(mk, d),
                 "angular_velocity" => OutputKind::AngularVelocity(mk, d),
+                "deformation" => {
+                    if sys.markers[mk.0].interface.is_none() {
+                        return Err(invalid(
+                            &item,
+                            format!(
+                                "quantity `deformation` needs an interface marker of a flexible body, `{m}` is not one"
+                            ),
+                        ));
+                    }
+                    OutputKind::Deformation(mk, d)
+                }
                 q => {
                     return Err(invalid(
                         &item,
                         format!(
-                            "unknown quantity `{q}` (position, displacement, velocity, acceleration, angular_velocity)"
+                            "unknown quantity `{q}` (position, displacement, velocity, acceleration, angular_velocity, deformation)"
                         ),
                     ));
                 }
@@ -214,12 +225,23 @@ pub fn run_model(
                     ));
                 }
             };
+            let flexible_inertia = match tr.flexible_inertia.as_deref().unwrap_or("full") {
+                "full" => FlexInertia::Full,
+                "partial" => FlexInertia::Partial,
+                s => {
+                    return Err(invalid(
+                        "transient",
+                        format!("flexible_inertia must be `full` or `partial`, got `{s}`"),
+                    ));
+                }
+            };
             let opts = IntegratorOptions {
                 duration_s: tr.duration_s,
                 step_s: tr.step_s,
                 rho_inf: tr.rho_inf.unwrap_or(0.9),
                 tolerance: tr.tolerance.unwrap_or(1e-9),
                 output_every: tr.output_every.unwrap_or(1),
+                flexible_inertia,
                 ..Default::default()
             };
             Some((outs, start_eq, opts))
@@ -360,6 +382,11 @@ pub fn run_model(
             json!({
                 "steps": tr.steps,
                 "step_s": opts.step_s,
+                "flexible_inertia": match opts.flexible_inertia {
+                    FlexInertia::Full => "full",
+                    FlexInertia::Partial => "partial",
+                },
+                "notes": tr.notes,
                 "newton_iterations": tr.newton_iterations,
                 "max_constraint_violation": tr.max_constraint_violation,
                 "real_time_factor": tr.wall_s / opts.duration_s,
