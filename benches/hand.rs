@@ -7,7 +7,11 @@
 //!   reduce the three middle-finger wobbling masses, build both variants, statics, both sweeps;
 //! - `compare-cached`: the same with every `.mfb` in the cache (the reductions skipped);
 //! - `hand-flexible`: the 32-body hand with 16 flexible wobbling masses: build, reduce all 16
-//!   (in parallel), statics and one sweep (impedance at the middle finger's middle dummy).
+//!   (in parallel), statics and one sweep (impedance at the middle finger's middle dummy). On the
+//!   defaults the palm block alone (≈3·10⁵ DOFs, ≈1.2·10⁴ modes below 1500 Hz by Weyl's law)
+//!   needs more memory than this machine has, and the memory pre-flight refuses it; set
+//!   `MODALFLEX_BENCH_HAND_SIZE` (element size, m) and `MODALFLEX_BENCH_HAND_CUTOFF` (Hz) to
+//!   time a configuration that fits (the README's figure: 0.004 m and 500 Hz).
 //!
 //! Run: `cargo bench --bench hand` (all) or `cargo bench --bench hand -- compare` (by prefix).
 
@@ -101,6 +105,20 @@ fn main() {
         report("compare-cached", &runs, &before);
     }
     if want("hand-flexible") {
+        let mut p = p.clone();
+        let env = |k: &str| std::env::var(k).ok().and_then(|s| s.parse::<f64>().ok());
+        if let Some(h) = env("MODALFLEX_BENCH_HAND_SIZE") {
+            p.set("mesh.element_size", h).expect("element size");
+        }
+        if let Some(f) = env("MODALFLEX_BENCH_HAND_CUTOFF") {
+            p.set("reduction.cutoff", f).expect("cutoff");
+        }
+        println!(
+            "hand-flexible: element size {} m, cutoff {} Hz, tissue E {} Pa",
+            p.get("mesh.element_size").expect("key"),
+            p.get("reduction.cutoff").expect("key"),
+            p.get("tissue.youngs_modulus").expect("key")
+        );
         let before = load();
         let dir = tempfile::tempdir().expect("temp dir");
         let files = FileLayout {
@@ -109,7 +127,13 @@ fn main() {
         };
         let t0 = Instant::now();
         let h = build_hand(&p, Variant::Flexible, &files).expect("hand");
-        let (set, meshing, reduction) = reduce_all(&h, &|s| eprintln!("{s}")).expect("reductions");
+        let (set, meshing, reduction) = match reduce_all(&h, &|s| eprintln!("{s}")) {
+            Ok(x) => x,
+            Err(e) => {
+                println!("hand-flexible: not run: {e}");
+                return;
+            }
+        };
         let mut src = MemoryFlexSource::default();
         for w in &h.wobbling_masses {
             let (rb, _) = &set.bodies[&w.body];
