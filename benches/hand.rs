@@ -42,8 +42,12 @@ fn repeat(default: usize) -> usize {
         .unwrap_or(default)
 }
 
-/// One comparison (both variants); returns (total s, per-stage sums, modes kept).
-fn compare_once(p: &HandParams, cache: &Path) -> (f64, [f64; 5], Vec<(String, usize)>) {
+/// One timed comparison: total s, per-stage sums (meshing, reduction, build, statics, sweep),
+/// modes kept per wobbling mass.
+type Run = (f64, [f64; 5], Vec<(String, usize)>);
+
+/// One comparison (both variants).
+fn compare_once(p: &HandParams, cache: &Path) -> Run {
     let t = Instant::now();
     let mut st = [0.0; 5];
     let mut modes = Vec::new();
@@ -65,7 +69,7 @@ fn compare_once(p: &HandParams, cache: &Path) -> (f64, [f64; 5], Vec<(String, us
     (t.elapsed().as_secs_f64(), st, modes)
 }
 
-fn report(name: &str, runs: &[(f64, [f64; 5], Vec<(String, usize)>)], before: &str) {
+fn report(name: &str, runs: &[Run], before: &str) {
     let tot = median(runs.iter().map(|r| r.0).collect());
     let stage = |i: usize| median(runs.iter().map(|r| r.1[i]).collect());
     println!(
@@ -154,16 +158,8 @@ fn main() {
             direction: nalgebra::Vector3::from(spec.input.direction),
             rotational: false,
         };
-        let r = frf(
-            &sys,
-            &lin,
-            &FrfOptions {
-                input: probe.clone(),
-                output: probe,
-                freqs_hz: spec.freq_hz.values().expect("freqs"),
-            },
-        )
-        .expect("frf");
+        let freqs = spec.freq_hz.values().expect("freqs");
+        let r = frf(&sys, &lin, &FrfOptions::driving_point(probe, freqs)).expect("frf");
         let sweep = t.elapsed().as_secs_f64();
         let modes: usize = set.bodies.values().map(|(_, i)| i.modes_kept).sum();
         println!(

@@ -108,6 +108,14 @@ fn bench(c: &mut Criterion) {
     g.bench_function("finger_flexible_0.1MPa_100_steps", |b| {
         b.iter(|| integrate(&s2, &st, &o, &outs).unwrap())
     });
+    // The same with the partial floating-frame coupling, for the cost of the full one.
+    let op = IntegratorOptions {
+        flexible_inertia: modalflex::mbs::integrate::FlexInertia::Partial,
+        ..o.clone()
+    };
+    g.bench_function("finger_flexible_0.1MPa_100_steps_partial", |b| {
+        b.iter(|| integrate(&s2, &st, &op, &outs).unwrap())
+    });
     g.finish();
 }
 

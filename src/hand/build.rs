@@ -727,21 +727,7 @@ pub fn build_rig(
         }),
         ..Default::default()
     });
-    b.model.frf = Some(FrfSpec {
-        input: ProbeSpec {
-            marker: "handle.slide".into(),
-            direction: arr(pull),
-            rotational: false,
-        },
-        output: None,
-        quantity: "impedance".into(),
-        freq_hz: FreqRange {
-            start: p.v("rig.f_min"),
-            stop: p.v("rig.f_max"),
-            step: p.v("rig.f_step"),
-        },
-        method: None,
-    });
+    b.model.frf = Some(impedance_spec(p, "handle.slide", pull));
     let rig = RigGeometry {
         handle_centre: parr(centre),
         handle_axis: arr(axis),
@@ -778,10 +764,20 @@ pub fn build_hand(
     let mid = g
         .segment("middle.middle")
         .ok_or_else(|| HandError::Geometry("no segment middle.middle".into()))?;
-    b.model.frf = Some(FrfSpec {
+    b.model.frf = Some(impedance_spec(
+        p,
+        "middle_middle_wm.dummy",
+        mid.frame.rotation * -Vector3::z(),
+    ));
+    Ok(b.finish(None))
+}
+
+/// The driving-point impedance at `marker` along `direction` over the rig's band.
+fn impedance_spec(p: &HandParams, marker: &str, direction: Vector3<f64>) -> FrfSpec {
+    FrfSpec {
         input: ProbeSpec {
-            marker: "middle_middle_wm.dummy".into(),
-            direction: arr(mid.frame.rotation * -Vector3::z()),
+            marker: marker.into(),
+            direction: arr(direction),
             rotational: false,
         },
         output: None,
@@ -792,8 +788,7 @@ pub fn build_hand(
             step: p.v("rig.f_step"),
         },
         method: None,
-    });
-    Ok(b.finish(None))
+    }
 }
 
 /// Makes the mesh and cache paths of a model's flexible bodies relative to `base` (the folder

@@ -406,11 +406,7 @@ pub fn run_rig_at(
     let r = frf(
         &sys,
         &lin,
-        &FrfOptions {
-            input: probe.clone(),
-            output: probe,
-            freqs_hz: freqs.to_vec(),
-        },
+        &FrfOptions::driving_point(probe, freqs.to_vec()),
     )?;
     let impedance = r.response(ResponseKind::Impedance)?;
     timing.sweep = t.elapsed().as_secs_f64();

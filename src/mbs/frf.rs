@@ -102,6 +102,17 @@ pub struct FrfOptions {
     pub freqs_hz: Vec<f64>,
 }
 
+impl FrfOptions {
+    /// A driving-point response: force and response at the same probe, at `freqs_hz` (Hz).
+    pub fn driving_point(probe: Probe, freqs_hz: Vec<f64>) -> Self {
+        FrfOptions {
+            input: probe.clone(),
+            output: probe,
+            freqs_hz,
+        }
+    }
+}
+
 /// A computed frequency response (stored as receptance; every quantity derives from it).
 #[derive(Clone, Debug)]
 pub struct FrfResult {
