@@ -259,3 +259,46 @@ fn orthonormal_basis_rigid_modes_and_damping() {
         Some(0.1)
     );
 }
+
+/// A reduction without the refinement step and without the invariants' shape moments: the
+/// same modes and matrices as the dense reference to the eigen solver's accuracy, no
+/// invariants, and its own cache key (so a refined body is never mistaken for it).
+#[test]
+fn unrefined_reduction_without_invariants_matches_the_dense_reference() {
+    let mesh = small_box(ElementOrder::Tet10, 0.006);
+    let mat = tissue();
+    let (k, m) = dense_km(&mesh, &mat);
+    let itfs = vec![
+        spec("a", "xmin", Spider::Rigid),
+        spec("b", "xmax", Spider::Rigid),
+    ];
+    let full = reduce_mesh(&mesh, &mat, &[], &itfs, &opts(1500.0)).unwrap();
+    let lean_opts = ReduceOptions {
+        refine: false,
+        invariants: false,
+        keep_shapes: false,
+        ..opts(1500.0)
+    };
+    let lean = reduce_mesh(&mesh, &mat, &[], &itfs, &lean_opts).unwrap();
+    let reference = dense_cb(&k, &m, mesh.nodes(), lean.interfaces(), 1500.0);
+    assert_eq!(lean.n_modes(), reference.lambda.len());
+    for (a, b) in lean
+        .fixed_interface_eigenvalues()
+        .iter()
+        .zip(&reference.lambda)
+    {
+        assert!((a - b).abs() <= 1e-9 * b, "eigenvalue {a} vs {b}");
+    }
+    let nb = lean.n_boundary();
+    let (kb, mb) = sign_normalised(lean.stiffness_matrix(), lean.mass_matrix(), nb);
+    assert!(scaled_diff(&kb, &reference.k_r) < 1e-9);
+    let dm = scaled_diff(&mb, &reference.m_r);
+    assert!(dm < 1e-6, "M_r differs by {dm:e}");
+    // The refined body carries the invariants, the lean one none; the keys differ.
+    assert!(full.inertia_invariants().is_some());
+    assert!(lean.inertia_invariants().is_none());
+    assert!(!lean.has_shapes());
+    assert_ne!(full.provenance().key_sha256, lean.provenance().key_sha256);
+    // Mass properties do not depend on either switch.
+    assert!((full.mass_kg() - lean.mass_kg()).abs() < 1e-12 * full.mass_kg());
+}

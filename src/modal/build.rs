@@ -70,6 +70,17 @@ pub struct ReduceOptions {
     pub eigen: EigenOptions,
     /// Keep the displacement fields at every node (default true).
     pub keep_shapes: bool,
+    /// Refine the fixed-interface modes by one subspace step (default true; see
+    /// [`CbOptions::refine`]). Without it the modes keep the eigen solver's accuracy (true
+    /// relative residuals ≤ 1e-6, typically 1e-9) and the reduction of many modes is
+    /// cheaper: the step costs a block solve and three dense products of DOFs × modes².
+    pub refine: bool,
+    /// Compute the shape moments behind Shabana's inertia invariants (default true). Only
+    /// the full floating-frame coupling of a transient needs them (without them it falls
+    /// back to the partial coupling, and says so); statics, modes and frequency responses
+    /// do not. They cost six dense products of nodes × modes² and the mode shapes at every
+    /// node during the reduction.
+    pub invariants: bool,
     /// Provenance to record; default: the SHA-256 of the nodes and elements.
     pub provenance: Option<Provenance>,
 }
@@ -81,6 +92,8 @@ impl Default for ReduceOptions {
             damping: Damping::default(),
             eigen: EigenOptions::default(),
             keep_shapes: true,
+            refine: true,
+            invariants: true,
             provenance: None,
         }
     }
@@ -124,7 +137,29 @@ pub fn reduction_key(
     max_freq_hz: f64,
     keep_shapes: bool,
 ) -> String {
-    let doc = serde_json::json!({
+    reduction_key_refined(
+        mesh_hash,
+        material,
+        interfaces,
+        max_freq_hz,
+        keep_shapes,
+        true,
+        true,
+    )
+}
+
+/// [`reduction_key`] with the refinement and invariant switches: a body made without either
+/// has its own key (the defaults keep the key they always had, so existing caches stay valid).
+pub fn reduction_key_refined(
+    mesh_hash: &str,
+    material: Option<&Material>,
+    interfaces: &[InterfaceInfo],
+    max_freq_hz: f64,
+    keep_shapes: bool,
+    refine: bool,
+    invariants: bool,
+) -> String {
+    let mut doc = serde_json::json!({
         "mesh_sha256": mesh_hash,
         "material": material,
         "interfaces": interfaces,
@@ -132,6 +167,12 @@ pub fn reduction_key(
         "keep_shapes": keep_shapes,
         "format": super::mfb::FORMAT_VERSION,
     });
+    if !refine {
+        doc["refine"] = serde_json::json!(false);
+    }
+    if !invariants {
+        doc["invariants"] = serde_json::json!(false);
+    }
     sha256_hex(doc.to_string().as_bytes())
 }
 
@@ -159,12 +200,14 @@ pub fn reduce_mesh(
         source: "in-memory mesh".into(),
         ..Default::default()
     });
-    prov.key_sha256 = reduction_key(
+    prov.key_sha256 = reduction_key_refined(
         &prov.mesh_sha256,
         Some(material),
         &itfs,
         opts.max_freq_hz,
         opts.keep_shapes,
+        opts.refine,
+        opts.invariants,
     );
     prov.created_by = format!("modalflex {}", env!("CARGO_PKG_VERSION"));
     let body_mesh = BodyMesh {
@@ -198,8 +241,9 @@ pub fn reduce_matrices(
     let cb_opts = CbOptions {
         max_freq_hz: opts.max_freq_hz,
         eigen: opts.eigen.clone(),
-        keep_shapes: true, // the invariant moments need them; dropped below if not kept
-        refine: true,
+        // The invariant moments need the shapes; dropped below if not kept.
+        keep_shapes: opts.keep_shapes || opts.invariants,
+        refine: opts.refine,
     };
     let parts = craig_bampton::reduce(k, m, &nodes, &interfaces, &cb_opts)?;
     let body = ReducedBody::from_parts(
@@ -215,6 +259,7 @@ pub fn reduce_matrices(
             provenance,
         },
         opts.keep_shapes,
+        opts.invariants,
         opts.eigen.par,
     )?;
     Ok(body)
@@ -244,6 +289,18 @@ pub struct ReductionSpec {
     /// Keep the mode shapes at every node (default true).
     #[serde(default = "default_true")]
     pub keep_shapes: bool,
+    /// Refine the fixed-interface modes by one subspace step (default true; see
+    /// [`ReduceOptions::refine`]).
+    #[serde(default = "default_true", skip_serializing_if = "is_true")]
+    pub refine: bool,
+    /// Compute the inertia invariants' shape moments (default true; see
+    /// [`ReduceOptions::invariants`]).
+    #[serde(default = "default_true", skip_serializing_if = "is_true")]
+    pub invariants: bool,
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 fn default_cutoff() -> f64 {
@@ -293,6 +350,8 @@ impl ReductionSpec {
             damping: self.damping.clone(),
             eigen: eigen.clone(),
             keep_shapes: self.keep_shapes,
+            refine: self.refine,
+            invariants: self.invariants,
             provenance: Some(Provenance {
                 mesh_sha256: sha256_hex(&bytes),
                 hash_of: "file".into(),
@@ -318,12 +377,14 @@ impl ReductionSpec {
             &self.patches_vec(),
             &self.interfaces,
         )?;
-        Ok(reduction_key(
+        Ok(reduction_key_refined(
             &sha256_hex(&bytes),
             Some(&self.material),
             &itfs,
             self.max_freq_hz,
             self.keep_shapes,
+            self.refine,
+            self.invariants,
         ))
     }
 
@@ -373,12 +434,14 @@ pub fn reduce_bundle(
         source: dir.display().to_string(),
         ..Default::default()
     };
-    prov.key_sha256 = reduction_key(
+    prov.key_sha256 = reduction_key_refined(
         &prov.mesh_sha256,
         None,
         &itfs,
         opts.max_freq_hz,
         opts.keep_shapes,
+        opts.refine,
+        opts.invariants,
     );
     prov.created_by = format!("modalflex {}", env!("CARGO_PKG_VERSION"));
     reduce_matrices(

@@ -506,12 +506,13 @@ pub struct BodyParts {
 
 impl ReducedBody {
     /// Builds the body from the reduction result and the full mass matrix (mass properties
-    /// and invariant moments are taken from it).
+    /// and, with `invariants`, the invariant moments are taken from it).
     pub fn from_parts(
         cb: CbParts,
         full_m: SparseColMatRef<'_, usize, f64>,
         parts: BodyParts,
         keep_shapes: bool,
+        invariants: bool,
         par: Par,
     ) -> Result<Self, BodyError> {
         parts
@@ -522,6 +523,7 @@ impl ReducedBody {
         let moments = cb
             .shapes
             .as_ref()
+            .filter(|_| invariants)
             .and_then(|s| shape_moments(full_m, &parts.nodes, s.as_ref(), par));
         let nr = cb.k_r.nrows();
         let shapes = if keep_shapes {

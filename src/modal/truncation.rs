@@ -218,6 +218,8 @@ pub fn run(setup: &TruncationSetup<'_>) -> Result<TruncationStudy, TruncationErr
                 ..setup.eigen.clone()
             },
             keep_shapes: false,
+            refine: true,
+            invariants: true,
             provenance: None,
         };
         let t = Instant::now();

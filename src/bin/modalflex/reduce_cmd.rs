@@ -247,6 +247,8 @@ pub fn reduce_from_mesh(
             ..Default::default()
         },
         keep_shapes,
+        refine: true,
+        invariants: true,
         provenance: None,
     };
     let body = build::reduce_matrices(
@@ -302,6 +304,8 @@ pub fn run_reduce(a: ReduceArgs) -> anyhow::Result<()> {
                     ..Default::default()
                 },
                 keep_shapes: !a.no_shapes,
+                refine: true,
+                invariants: true,
                 provenance: None,
             };
             let b = build::reduce_bundle(dir, &patches, &specs, &opts)
