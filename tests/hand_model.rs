@@ -261,10 +261,18 @@ fn weyl_estimate_matches_the_mode_count_and_an_impossible_reduction_is_refused_a
         .iter()
         .find(|w| w.body == "middle_distal_wm")
         .unwrap();
-    let rb = w
+    std::fs::create_dir_all(w.cache.parent().unwrap()).unwrap();
+    assert!(!w.spec.is_cached(&w.cache).unwrap());
+    let (rb, from_cache) = w
         .spec
-        .reduce(&modalflex::modal::EigenOptions::default())
+        .reduce_cached(&w.cache, &modalflex::modal::EigenOptions::default())
         .unwrap();
+    assert!(!from_cache);
+    // The cache now answers for this spec (the pre-flight skips it) and for no other.
+    assert!(w.spec.is_cached(&w.cache).unwrap());
+    let mut other = w.spec.clone();
+    other.max_freq_hz = 1400.0;
+    assert!(!other.is_cached(&w.cache).unwrap());
     let m = rb.material().unwrap();
     // The body's own volume from its mass (the tube incl. its tip), not a re-derivation.
     let v = rb.mass_kg() / m.density;

@@ -234,7 +234,7 @@ fn check_memory(model: &HandModel, nodes: &[usize]) -> Result<(), HandError> {
         return Ok(());
     };
     for (w, n) in model.wobbling_masses.iter().zip(nodes) {
-        if is_cached(w) {
+        if w.spec.is_cached(&w.cache).unwrap_or(false) {
             continue;
         }
         let dofs = 3.0 * *n as f64;
@@ -260,21 +260,6 @@ fn check_memory(model: &HandModel, nodes: &[usize]) -> Result<(), HandError> {
         }
     }
     Ok(())
-}
-
-/// Whether `w`'s cache file holds its reduction (provenance key matches); reads the file
-/// without the mode shapes.
-fn is_cached(w: &super::build::WobblingMassMesh) -> bool {
-    let Ok(key) = w.spec.key() else { return false };
-    w.cache.exists()
-        && crate::modal::mfb::read(
-            &w.cache,
-            &crate::modal::mfb::ReadOptions {
-                shapes: false,
-                ..Default::default()
-            },
-        )
-        .is_ok_and(|b| b.provenance().key_sha256 == key)
 }
 
 /// The flexible bodies of an evaluation: the base reductions rescaled to the parameters'

@@ -46,6 +46,18 @@ pub struct Marker {
     pub interface: Option<usize>,
 }
 
+/// Index of the body called `name` in `bodies`, or an error naming it.
+fn body_index(bodies: &[Body], name: &str) -> Result<usize> {
+    bodies
+        .iter()
+        .position(|b| b.name == name)
+        .ok_or_else(|| MbsError::UnknownName {
+            what: "body",
+            name: name.to_string(),
+            context: String::new(),
+        })
+}
+
 /// Assembles a [`System`] step by step (names checked as they are used).
 #[derive(Clone, Debug)]
 pub struct SystemBuilder {
@@ -149,14 +161,7 @@ impl SystemBuilder {
 
     /// Body index by name.
     pub fn body(&self, name: &str) -> Result<usize> {
-        self.bodies
-            .iter()
-            .position(|b| b.name == name)
-            .ok_or_else(|| MbsError::UnknownName {
-                what: "body",
-                name: name.to_string(),
-                context: String::new(),
-            })
+        body_index(&self.bodies, name)
     }
 
     /// Adds a marker `body.name` at `position` with axes `rotation` (both in the body frame,
@@ -572,14 +577,7 @@ impl System {
 
     /// Body index by name.
     pub fn body_index(&self, name: &str) -> Result<usize> {
-        self.bodies
-            .iter()
-            .position(|b| b.name == name)
-            .ok_or_else(|| MbsError::UnknownName {
-                what: "body",
-                name: name.to_string(),
-                context: String::new(),
-            })
+        body_index(&self.bodies, name)
     }
     /// Marker by full name `body.marker`.
     pub fn marker(&self, name: &str) -> Result<MarkerId> {

@@ -388,6 +388,14 @@ impl ReductionSpec {
         ))
     }
 
+    /// Whether `cache` (a `.mfb` path) holds this spec's reduction by its provenance key;
+    /// reads only the file's header (the arrays are verified when the body is read).
+    pub fn is_cached(&self, cache: &Path) -> Result<bool, BuildError> {
+        let key = self.key()?;
+        Ok(cache.exists()
+            && super::mfb::read_header(cache).is_ok_and(|h| h.provenance.key_sha256 == key))
+    }
+
     /// The body of this spec from `cache` (a `.mfb` path) when its provenance key matches,
     /// else a fresh reduction written to `cache` (atomically). Returns the body and whether
     /// it came from the cache. The damping of the spec is applied either way.
