@@ -409,3 +409,54 @@ fn every_returned_mode_meets_the_true_residual_threshold() {
         modes.stats
     );
 }
+
+#[test]
+fn block_solve_in_column_chunks_equals_the_sequential_solve() {
+    use modalflex::modal::shift::ShiftAnalysis;
+    // A diagonally dominant band (SPD, eigenvalues in [2, 10]: well conditioned) and M = I.
+    let n = 300;
+    let mut tk = Vec::new();
+    for i in 0..n {
+        tk.push(Triplet::new(i, i, 6.0));
+        for d in [1usize, 7] {
+            if i + d < n {
+                tk.push(Triplet::new(i, i + d, -1.0));
+                tk.push(Triplet::new(i + d, i, -1.0));
+            }
+        }
+    }
+    let tm: Vec<_> = (0..n).map(|i| Triplet::new(i, i, 1.0)).collect();
+    let k = SparseColMat::try_new_from_triplets(n, n, &tk).unwrap();
+    let m = SparseColMat::try_new_from_triplets(n, n, &tm).unwrap();
+    let a = ShiftAnalysis::new(k.as_ref(), m.as_ref()).unwrap();
+    let sigma = 0.5;
+    let f = a.factor(sigma, faer::Par::Seq).unwrap();
+    // 13 columns: two chunks of 7 and 6 with two threads.
+    let b = faer::Mat::<f64>::from_fn(n, 13, |i, j| ((i * 31 + j * 17) % 23) as f64 - 11.0);
+    let mut seq = b.clone();
+    f.solve_in_place(seq.as_mut(), faer::Par::Seq);
+    let two = faer::Par::rayon(2);
+    let mut chunked = b.clone();
+    f.solve_in_place(chunked.as_mut(), two);
+    // The same from inside a rayon task (where the solve stays one chunk).
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let mut nested = b.clone();
+    pool.install(|| f.solve_in_place(nested.as_mut(), two));
+    let scale = seq.norm_max();
+    assert!((&chunked - &seq).norm_max() <= 1e-13 * scale);
+    assert!((&nested - &seq).norm_max() <= 1e-13 * scale);
+    // And it is the solution: (K − σM) X = B.
+    let mut ax = faer::Mat::<f64>::zeros(n, 13);
+    for j in 0..n {
+        for (i, v) in k.as_ref().row_idx_of_col(j).zip(k.as_ref().val_of_col(j)) {
+            for c in 0..13 {
+                ax[(i, c)] += v * chunked[(j, c)];
+            }
+        }
+    }
+    let r = &ax - sigma * &chunked - &b;
+    assert!(r.norm_max() <= 1e-12 * b.norm_max(), "{}", r.norm_max());
+}

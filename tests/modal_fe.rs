@@ -279,7 +279,34 @@ fn free_free_tube_has_six_rigid_modes() {
         "{:?}",
         modes.stats
     );
-    assert!(modes.stats.max_backward_error < 1e-10, "{:?}", modes.stats);
+    // The rigid modes sit at the far end of the shift-inverted spectrum (θ = −1/σ, the
+    // smallest |θ|), so their backward error is rounding amplified by the Lanczos path: over
+    // seeds 1–7 it ranged 8e-11 … 2.4e-10 before the column-chunked solves and 5e-12 … 2.1e-10
+    // after (the default seed gave 3.8e-12 and 2.3e-10: a 1e-10 bound on one seed held by
+    // luck). Checked on four seeds with a bound above that spread.
+    assert!(modes.stats.max_backward_error < 1e-9, "{:?}", modes.stats);
+    for seed in 1..4u64 {
+        let again = solve(
+            k.as_ref(),
+            m.as_ref(),
+            ModeSelection::Lowest { count: 16 },
+            &EigenOptions {
+                seed,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert!(
+            again.stats.max_backward_error < 1e-9,
+            "seed {seed}: {:?}",
+            again.stats
+        );
+        assert!(
+            again.stats.max_relative_residual < 1e-6,
+            "seed {seed}: {:?}",
+            again.stats
+        );
+    }
     // With a cutoff the six rigid modes are counted by inertia too.
     let below = solve(
         k.as_ref(),

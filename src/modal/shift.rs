@@ -211,7 +211,7 @@ impl ShiftAnalysis {
                         l_vals,
                         negative_pivots: negative,
                         min_abs_pivot,
-                        solve_mem: Mutex::new(None),
+                        solve_mem: Mutex::new(Vec::new()),
                     });
                 }
                 Err(_) => {
@@ -281,26 +281,70 @@ pub struct ShiftedFactor<'a> {
     pub negative_pivots: usize,
     /// Smallest |pivot|, a warning sign when σ sits almost on an eigenvalue.
     pub min_abs_pivot: f64,
-    /// Solve workspace, sized for the widest right-hand side seen so far.
-    solve_mem: Mutex<Option<(usize, MemBuffer)>>,
+    /// Solve workspaces (one per concurrently solved column chunk), each sized for the widest
+    /// chunk seen so far.
+    solve_mem: Mutex<Vec<(usize, MemBuffer)>>,
 }
 
 impl ShiftedFactor<'_> {
     /// Overwrites `rhs` (n × k) with (K − σM)⁻¹ rhs.
+    ///
+    /// faer's supernodal triangular solve walks the supernodes one after the other and only
+    /// the few large ones use more than one thread (measured: 1.2 cores busy on 2). The
+    /// columns of a block are independent, so with `par` allowing several threads the block
+    /// is cut into column chunks solved side by side, each sequentially. Not when called from
+    /// inside a rayon task (several bodies reduced in parallel already fill the cores: there
+    /// the chunks only contended for memory bandwidth, measured 10 % slower).
     pub fn solve_in_place(&self, rhs: MatMut<'_, f64>, par: Par) {
+        let k = rhs.ncols();
+        let threads = match par {
+            Par::Rayon(t) if rayon::current_thread_index().is_none() => t.get(),
+            _ => 1,
+        };
+        // At least 4 columns per chunk: narrower ones lose the blocked kernels' reuse.
+        let chunks = threads.min(k / 4).max(1);
+        if chunks == 1 {
+            self.solve_chunk(rhs, par);
+            return;
+        }
+        let width = k.div_ceil(chunks);
+        let mut parts = Vec::with_capacity(chunks);
+        let mut rest = rhs;
+        while rest.ncols() > width {
+            let (head, tail) = rest.split_at_col_mut(width);
+            parts.push(head);
+            rest = tail;
+        }
+        parts.push(rest);
+        rayon::scope(|s| {
+            for part in parts {
+                s.spawn(move |_| self.solve_chunk(part, Par::Seq));
+            }
+        });
+    }
+
+    /// One column chunk of [`Self::solve_in_place`], with a workspace from the pool.
+    fn solve_chunk(&self, rhs: MatMut<'_, f64>, par: Par) {
         let sym = &self.analysis.symbolic;
         let k = rhs.ncols();
-        let mut slot = lock(&self.solve_mem);
-        if slot.as_ref().is_none_or(|(width, _)| *width < k) {
-            *slot = Some((k, MemBuffer::new(sym.solve_in_place_scratch::<f64>(k, par))));
-        }
-        let (_, mem) = slot.as_mut().expect("just filled");
+        let taken = {
+            let mut pool = lock(&self.solve_mem);
+            let i = pool.iter().position(|(w, _)| *w >= k);
+            i.map(|i| pool.swap_remove(i))
+        };
+        let (width, mut mem) = taken.unwrap_or_else(|| {
+            (
+                k,
+                MemBuffer::new(sym.solve_in_place_scratch::<f64>(k, Par::rayon(0))),
+            )
+        });
         LdltRef::new(sym, &self.l_vals).solve_in_place_with_conj(
             Conj::No,
             rhs,
             par,
-            MemStack::new(mem),
+            MemStack::new(&mut mem),
         );
+        lock(&self.solve_mem).push((width, mem));
     }
 }
 
