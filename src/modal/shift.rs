@@ -294,7 +294,8 @@ impl ShiftedFactor<'_> {
     /// columns of a block are independent, so with `par` allowing several threads the block
     /// is cut into column chunks solved side by side, each sequentially. Not when called from
     /// inside a rayon task (several bodies reduced in parallel already fill the cores: there
-    /// the chunks only contended for memory bandwidth, measured 10 % slower).
+    /// the chunks only contended for memory bandwidth; a cold `compare` took 58.6 s with
+    /// them against 50.0–52.6 s without).
     pub fn solve_in_place(&self, rhs: MatMut<'_, f64>, par: Par) {
         let k = rhs.ncols();
         let threads = match par {
