@@ -283,7 +283,9 @@ fn free_free_tube_has_six_rigid_modes() {
     // smallest |θ|), so their backward error is rounding amplified by the Lanczos path: over
     // seeds 1–7 it ranged 8e-11 … 2.4e-10 before the column-chunked solves and 5e-12 … 2.1e-10
     // after (the default seed gave 3.8e-12 and 2.3e-10: a 1e-10 bound on one seed held by
-    // luck). Checked on four seeds with a bound above that spread.
+    // luck). It follows the Lanczos tolerance: at tol 1e-11 the same eight seeds give at most
+    // 1.5e-11 (at 1e-10: 2.3e-10), so a bound equal to the default tol is marginal by
+    // construction. Checked on four seeds with a bound above that spread.
     assert!(modes.stats.max_backward_error < 1e-9, "{:?}", modes.stats);
     for seed in 1..4u64 {
         let again = solve(

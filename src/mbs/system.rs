@@ -46,16 +46,24 @@ pub struct Marker {
     pub interface: Option<usize>,
 }
 
-/// Index of the body called `name` in `bodies`, or an error naming it.
-fn body_index(bodies: &[Body], name: &str) -> Result<usize> {
-    bodies
-        .iter()
-        .position(|b| b.name == name)
+/// Position of `name` among `names`, or an error naming it as a `what` ("body", "joint").
+fn named_index<'a>(
+    mut names: impl Iterator<Item = &'a str>,
+    what: &'static str,
+    name: &str,
+) -> Result<usize> {
+    names
+        .position(|n| n == name)
         .ok_or_else(|| MbsError::UnknownName {
-            what: "body",
+            what,
             name: name.to_string(),
             context: String::new(),
         })
+}
+
+/// Index of the body called `name` in `bodies`, or an error naming it.
+fn body_index(bodies: &[Body], name: &str) -> Result<usize> {
+    named_index(bodies.iter().map(|b| b.name.as_str()), "body", name)
 }
 
 /// Assembles a [`System`] step by step (names checked as they are used).
@@ -589,14 +597,7 @@ impl System {
     }
     /// Joint index by name.
     pub fn joint_index(&self, name: &str) -> Result<usize> {
-        self.joints
-            .iter()
-            .position(|j| j.name == name)
-            .ok_or_else(|| MbsError::UnknownName {
-                what: "joint",
-                name: name.to_string(),
-                context: String::new(),
-            })
+        named_index(self.joints.iter().map(|j| j.name.as_str()), "joint", name)
     }
 
     /// The state of the initial placement, at rest.

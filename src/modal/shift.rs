@@ -328,10 +328,17 @@ impl ShiftedFactor<'_> {
     fn solve_chunk(&self, rhs: MatMut<'_, f64>, par: Par) {
         let sym = &self.analysis.symbolic;
         let k = rhs.ncols();
+        // A workspace wide enough, else a new one that replaces a narrow one (so the pool
+        // never holds more workspaces than chunks were ever solved at once).
         let taken = {
             let mut pool = lock(&self.solve_mem);
-            let i = pool.iter().position(|(w, _)| *w >= k);
-            i.map(|i| pool.swap_remove(i))
+            match pool.iter().position(|(w, _)| *w >= k) {
+                Some(i) => Some(pool.swap_remove(i)),
+                None => {
+                    pool.pop();
+                    None
+                }
+            }
         };
         let (width, mut mem) = taken.unwrap_or_else(|| {
             (
