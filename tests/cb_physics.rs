@@ -542,3 +542,88 @@ fn disabling_modes_equals_a_reduction_at_the_lower_cutoff() {
     assert_eq!(one.n_modes(), body.n_modes() - 2);
     assert_eq!(one.fixed_mode_indices()[..2], [1, 3]);
 }
+
+/// The full model's receptance by the symmetric-indefinite sweep against the complex LU with
+/// partial pivoting and against a dense complex solve (no shared factorisation): loss factor,
+/// Rayleigh and undamped, the bone held and nothing held, below and above resonances.
+#[test]
+fn full_model_sweep_matches_lu_and_dense_solves() {
+    use faer::c64;
+    // A coarse tube keeps the dense reference cheap (about 1 800 DOFs).
+    let mesh = tube(&TubeSpec {
+        outer_diameter: OD,
+        inner_diameter: ID,
+        length: LEN,
+        size: 0.006,
+        order: ElementOrder::Tet10,
+    })
+    .unwrap();
+    let mat = Material::new(2e5, 0.45, 1050.0).unwrap();
+    let body = reduce_mesh(
+        &mesh,
+        &mat,
+        &patches(),
+        &itfs(&["bone=bore:rigid", "dummy=dummy:distributed"]),
+        &opts(300.0),
+    )
+    .unwrap();
+    let (k, m) = full_km(&mesh, &mat);
+    let full = FullModel::new(k.as_ref(), m.as_ref(), mesh.nodes(), body.interfaces()).unwrap();
+    let dofs: Vec<usize> = (6..12).collect();
+    let freqs = [10.0, 333.0, 500.0];
+    let cases = [
+        (vec![0usize], Damping::LossFactor { eta: 0.05 }),
+        (
+            vec![0],
+            Damping::Rayleigh {
+                alpha: 5.0,
+                beta: 2e-5,
+            },
+        ),
+        (vec![0], Damping::LossFactor { eta: 0.0 }),
+        (vec![], Damping::LossFactor { eta: 0.05 }),
+    ];
+    for (fixed, damping) in &cases {
+        let sweep = full.receptance(fixed, &dofs, &freqs, damping).unwrap();
+        let lu = full.receptance_lu(fixed, &dofs, &freqs, damping).unwrap();
+        let worst = frf_errors(&sweep, &lu).max_entry_error;
+        assert!(
+            worst < 1e-10,
+            "held {fixed:?}, {damping:?}: sweep against LU {worst:e}"
+        );
+        // Dense reference at one frequency above the first resonances.
+        let (kh, mh, map) = full.held(fixed).unwrap();
+        let (eta, alpha, beta) = match damping {
+            Damping::LossFactor { eta } => (*eta, 0.0, 0.0),
+            Damping::Rayleigh { alpha, beta } => (0.0, *alpha, *beta),
+            _ => unreachable!(),
+        };
+        let w = 2.0 * std::f64::consts::PI * freqs[1];
+        let n = kh.nrows();
+        let mut z = Mat::<c64>::zeros(n, n);
+        let sym = kh.symbolic();
+        for j in 0..n {
+            for (p, &i) in sym.col_range(j).zip(sym.row_idx_of_col_raw(j)) {
+                let (kk, mm) = (kh.val()[p], mh.val()[p]);
+                z[(i, j)] = c64::new(kk - w * w * mm, eta * kk + w * (alpha * mm + beta * kk));
+            }
+        }
+        let n_interior = full.n_dofs() - 6 * body.interfaces().len();
+        let rows: Vec<usize> = dofs.iter().map(|&d| map[n_interior + d]).collect();
+        let rhs = Mat::<c64>::from_fn(n, rows.len(), |i, j| {
+            if i == rows[j] {
+                c64::new(1.0, 0.0)
+            } else {
+                c64::new(0.0, 0.0)
+            }
+        });
+        use faer::linalg::solvers::Solve;
+        let x = z.partial_piv_lu().solve(&rhs);
+        let dense = Mat::<c64>::from_fn(rows.len(), rows.len(), |i, j| x[(rows[i], j)]);
+        let worst = frf_errors(&sweep[1..2], &[dense]).max_entry_error;
+        assert!(
+            worst < 1e-10,
+            "held {fixed:?}, {damping:?}: sweep against dense {worst:e}"
+        );
+    }
+}

@@ -264,7 +264,7 @@ pub fn run(setup: &TruncationSetup<'_>) -> Result<TruncationStudy, TruncationErr
     say(
         &setup.eigen,
         &format!(
-            "full model: {} DOFs; FRF at {} frequencies (one sparse complex LU each)",
+            "full model: {} DOFs; FRF at {} frequencies (one sparse symmetric factorisation each)",
             full.n_dofs(),
             setup.freqs_hz.len()
         ),
