@@ -609,67 +609,19 @@ pub fn build_rig(
             .ok_or_else(|| HandError::Geometry(format!("no segment middle.{s}")))
     };
     let (prox, mid, dist) = (seg("proximal")?, seg("middle")?, seg("distal")?);
-    let r_h = 0.5 * p.v("handle.diameter");
-    // The handle rests on the palmar surface of the middle wobbling mass at its midpoint.
-    let xm = 0.5 * mid.tube_length;
-    let centre = mid.point([xm, 0.0, -(0.5 * mid.outer_diameter + r_h)]);
-    let axis = mid.frame.rotation * Vector3::y();
-    let mcp = prox.point([0.0, 0.0, 0.0]);
-    let to_mcp = mcp - centre;
-    if to_mcp.norm() < r_h {
-        return Err(HandError::Geometry(
-            "the MCP joint lies inside the handle: check the posture and the handle diameter"
-                .into(),
-        ));
-    }
-    // Preload and dynamic force pull the handle towards the palm, the direction of a gripping
-    // action (hand paper, sec. 2.2): along the line from the handle axis to the MCP joint.
-    let pull = to_mcp.normalize();
-    let (xp, dp) = nearest_on_axis(&prox, &centre);
-    let (xd, dd) = nearest_on_axis(&dist, &centre);
-    let pen = [
-        r_h + 0.5 * prox.outer_diameter - dp,
-        r_h + 0.5 * dist.outer_diameter - dd,
-    ];
+    let place = RigPlacement::new(p, &prox, &mid, &dist)?;
     let mut b = Builder::new(p, variant, files, "middle-finger-rig");
     b.model.statics = Some(StaticsSpec {
         tolerance: 1e-10,
         max_iterations: 100,
     });
-    // Coupling dummy: massless, translations only, spring-damper to ground per world axis.
-    b.model.bodies.push(BodySpec {
-        name: "coupling".into(),
-        kind: "massless".into(),
-        position: Some(parr(mcp)),
-        ..Default::default()
-    });
-    let at_mcp = Isometry3::from_parts(Translation3::from(mcp.coords), UnitQuaternion::identity());
-    b.marker("ground", "coupling", &at_mcp);
-    b.marker("coupling", "ground", &at_mcp);
-    let springs = ["x", "y", "z"]
-        .iter()
-        .map(|ax| JointSpringSpec {
-            axis: ax.to_string(),
-            stiffness: p.v(&format!("rig.coupling_k_{ax}")),
-            damping: p.v(&format!("rig.coupling_c_{ax}")),
-            neutral: 0.0,
-        })
-        .collect();
-    b.model.joints.push(JointSpec {
-        name: "coupling".into(),
-        kind: "generic".into(),
-        i: "ground.coupling".into(),
-        j: "coupling.ground".into(),
-        free: Some(vec!["x".into(), "y".into(), "z".into()]),
-        springs,
-    });
+    b.coupling_dummy(place.mcp);
+    let (xp, _) = nearest_on_axis(&prox, &place.centre);
+    let (xd, _) = nearest_on_axis(&dist, &place.centre);
     let (wm_p, _) = b.segment(&prox, xp)?;
-    let (wm_m, _) = b.segment(&mid, xm)?;
+    let (wm_m, _) = b.segment(&mid, place.x_mid)?;
     let (wm_d, _) = b.segment(&dist, xd)?;
-    for j in &g.joints {
-        if !j.name.starts_with("middle.") {
-            continue;
-        }
+    for j in g.joints.iter().filter(|j| j.name.starts_with("middle.")) {
         let parent = if j.parent == "palm" {
             "coupling".to_string()
         } else {
@@ -677,53 +629,180 @@ pub fn build_rig(
         };
         b.joint(j, &parent, &body_name(&j.child));
     }
-    // Handle: massless, sliding along the pull direction, welded to the middle dummy.
-    let q_pull = UnitQuaternion::rotation_between(&Vector3::z(), &pull).unwrap_or_else(|| {
-        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
-    });
-    let q_axis = UnitQuaternion::rotation_between(&Vector3::z(), &axis).unwrap_or_else(|| {
-        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
-    });
-    b.model.bodies.push(BodySpec {
-        name: "handle".into(),
-        kind: "massless".into(),
-        position: Some(parr(centre)),
+    b.handle(&place, &mid, &wm_m);
+    for (wm, seg) in [(&wm_p, &prox), (&wm_d, &dist)] {
+        b.handle_contact(wm, seg, place.r_handle);
+    }
+    b.model.forces.push(ForceSpec {
+        name: "preload".into(),
+        kind: "force".into(),
+        marker: Some("handle.slide".into()),
+        direction: Some(arr(place.pull)),
+        signal: Some(SignalSpec {
+            kind: "constant".into(),
+            value: Some(p.v("rig.preload")),
+            ..Default::default()
+        }),
         ..Default::default()
     });
-    let slide = Isometry3::from_parts(Translation3::from(centre.coords), q_pull);
-    b.marker("ground", "handle", &slide);
-    b.marker("handle", "slide", &slide);
-    b.marker(
-        "handle",
-        "axis",
-        &Isometry3::from_parts(Translation3::from(centre.coords), q_axis),
-    );
-    let weld = Isometry3::from_parts(
-        Translation3::from(mid.point([xm, 0.0, 0.0]).coords),
-        body_rotation(&mid),
-    );
-    b.marker("handle", "weld", &weld);
-    b.model.joints.push(JointSpec {
-        name: "handle_slide".into(),
-        kind: "prismatic".into(),
-        i: "ground.handle".into(),
-        j: "handle.slide".into(),
-        free: None,
-        springs: vec![],
-    });
-    b.model.joints.push(JointSpec {
-        name: "handle_weld".into(),
-        kind: "fixed".into(),
-        i: "handle.weld".into(),
-        j: format!("{wm_m}.dummy"),
-        free: None,
-        springs: vec![],
-    });
-    for (wm, seg) in [(&wm_p, &prox), (&wm_d, &dist)] {
-        b.model.contacts.push(ContactSpec {
+    b.model.frf = Some(impedance_spec(p, "handle.slide", place.pull));
+    let rig = RigGeometry {
+        handle_centre: parr(place.centre),
+        handle_axis: arr(place.axis),
+        pull: arr(place.pull),
+        penetration: place.penetration,
+    };
+    Ok(b.finish(Some(rig)))
+}
+
+/// Where the rig's handle sits and which way it pulls (world frame, m).
+struct RigPlacement {
+    /// Handle radius (m).
+    r_handle: f64,
+    /// Axial position of the handle along the middle wobbling mass (its midpoint, m).
+    x_mid: f64,
+    /// Handle axis centre, resting on the palmar surface of the middle wobbling mass.
+    centre: Point3<f64>,
+    /// Handle axis direction.
+    axis: Vector3<f64>,
+    /// MCP joint centre.
+    mcp: Point3<f64>,
+    /// Unit pull direction: from the handle axis to the MCP joint.
+    pull: Vector3<f64>,
+    /// Initial penetration of the proximal and distal wobbling masses into the handle (m).
+    penetration: [f64; 2],
+}
+
+impl RigPlacement {
+    fn new(
+        p: &HandParams,
+        prox: &HandSegment,
+        mid: &HandSegment,
+        dist: &HandSegment,
+    ) -> Result<Self, HandError> {
+        let r_handle = 0.5 * p.v("handle.diameter");
+        let x_mid = 0.5 * mid.tube_length;
+        let centre = mid.point([x_mid, 0.0, -(0.5 * mid.outer_diameter + r_handle)]);
+        let axis = mid.frame.rotation * Vector3::y();
+        let mcp = prox.point([0.0, 0.0, 0.0]);
+        let to_mcp = mcp - centre;
+        if to_mcp.norm() < r_handle {
+            return Err(HandError::Geometry(
+                "the MCP joint lies inside the handle: check the posture and the handle diameter"
+                    .into(),
+            ));
+        }
+        // Preload and dynamic force pull the handle towards the palm, the direction of a
+        // gripping action (hand paper, sec. 2.2): along the line from the handle axis to the
+        // MCP joint.
+        let pull = to_mcp.normalize();
+        let (_, dp) = nearest_on_axis(prox, &centre);
+        let (_, dd) = nearest_on_axis(dist, &centre);
+        Ok(RigPlacement {
+            r_handle,
+            x_mid,
+            centre,
+            axis,
+            mcp,
+            pull,
+            penetration: [
+                r_handle + 0.5 * prox.outer_diameter - dp,
+                r_handle + 0.5 * dist.outer_diameter - dd,
+            ],
+        })
+    }
+}
+
+/// The z axis of a marker frame turned onto `dir` (a half turn about x if opposite).
+fn z_onto(dir: &Vector3<f64>) -> UnitQuaternion<f64> {
+    UnitQuaternion::rotation_between(&Vector3::z(), dir).unwrap_or_else(|| {
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
+    })
+}
+
+impl Builder<'_> {
+    /// The massless coupling dummy at the MCP joint on a translational spring-damper to
+    /// ground per world axis (the rest of the hand and the arm).
+    fn coupling_dummy(&mut self, mcp: Point3<f64>) {
+        let p = self.p;
+        self.model.bodies.push(BodySpec {
+            name: "coupling".into(),
+            kind: "massless".into(),
+            position: Some(parr(mcp)),
+            ..Default::default()
+        });
+        let at_mcp =
+            Isometry3::from_parts(Translation3::from(mcp.coords), UnitQuaternion::identity());
+        self.marker("ground", "coupling", &at_mcp);
+        self.marker("coupling", "ground", &at_mcp);
+        let springs = ["x", "y", "z"]
+            .iter()
+            .map(|ax| JointSpringSpec {
+                axis: ax.to_string(),
+                stiffness: p.v(&format!("rig.coupling_k_{ax}")),
+                damping: p.v(&format!("rig.coupling_c_{ax}")),
+                neutral: 0.0,
+            })
+            .collect();
+        self.model.joints.push(JointSpec {
+            name: "coupling".into(),
+            kind: "generic".into(),
+            i: "ground.coupling".into(),
+            j: "coupling.ground".into(),
+            free: Some(vec!["x".into(), "y".into(), "z".into()]),
+            springs,
+        });
+    }
+
+    /// The massless handle, sliding on a prismatic joint along the pull direction and welded
+    /// to the interaction dummy of the middle wobbling mass `wm_mid`.
+    fn handle(&mut self, place: &RigPlacement, mid: &HandSegment, wm_mid: &str) {
+        self.model.bodies.push(BodySpec {
+            name: "handle".into(),
+            kind: "massless".into(),
+            position: Some(parr(place.centre)),
+            ..Default::default()
+        });
+        let at_centre = Translation3::from(place.centre.coords);
+        let slide = Isometry3::from_parts(at_centre, z_onto(&place.pull));
+        self.marker("ground", "handle", &slide);
+        self.marker("handle", "slide", &slide);
+        self.marker(
+            "handle",
+            "axis",
+            &Isometry3::from_parts(at_centre, z_onto(&place.axis)),
+        );
+        let weld = Isometry3::from_parts(
+            Translation3::from(mid.point([place.x_mid, 0.0, 0.0]).coords),
+            body_rotation(mid),
+        );
+        self.marker("handle", "weld", &weld);
+        self.model.joints.push(JointSpec {
+            name: "handle_slide".into(),
+            kind: "prismatic".into(),
+            i: "ground.handle".into(),
+            j: "handle.slide".into(),
+            free: None,
+            springs: vec![],
+        });
+        self.model.joints.push(JointSpec {
+            name: "handle_weld".into(),
+            kind: "fixed".into(),
+            i: "handle.weld".into(),
+            j: format!("{wm_mid}.dummy"),
+            free: None,
+            springs: vec![],
+        });
+    }
+
+    /// Penalty contact of the wobbling mass `wm` (a sphere of its outer radius at its
+    /// interaction dummy) with the handle cylinder.
+    fn handle_contact(&mut self, wm: &str, seg: &HandSegment, r_handle: f64) {
+        let p = self.p;
+        self.model.contacts.push(ContactSpec {
             name: format!("{wm}_handle"),
             handle: "handle.axis".into(),
-            handle_radius: r_h,
+            handle_radius: r_handle,
             handle_length: None,
             other: format!("{wm}.dummy"),
             shape: "sphere".into(),
@@ -735,26 +814,6 @@ pub fn build_rig(
             penetration_depth: p.v("contact.penetration_depth"),
         });
     }
-    b.model.forces.push(ForceSpec {
-        name: "preload".into(),
-        kind: "force".into(),
-        marker: Some("handle.slide".into()),
-        direction: Some(arr(pull)),
-        signal: Some(SignalSpec {
-            kind: "constant".into(),
-            value: Some(p.v("rig.preload")),
-            ..Default::default()
-        }),
-        ..Default::default()
-    });
-    b.model.frf = Some(impedance_spec(p, "handle.slide", pull));
-    let rig = RigGeometry {
-        handle_centre: parr(centre),
-        handle_axis: arr(axis),
-        pull: arr(pull),
-        penetration: pen,
-    };
-    Ok(b.finish(Some(rig)))
 }
 
 /// The whole hand (hand paper, Fig. 2): 16 bones each with a wobbling mass on a 6D bushing (32
@@ -831,6 +890,8 @@ pub fn relative_to(model: &mut ModelFile, base: &Path) {
 
 /// The palm: a bone block welded to ground and its wobbling mass (a block with the bone as its
 /// cavity) on a bushing.
+/// The palm: its bone block welded to ground, its wobbling mass (a block with the bone's
+/// cavity, rigid or reduced) and the bushing between them.
 fn palm(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandError> {
     let rho_b = b.p.v("bone.density");
     let rho_t = b.p.v("tissue.density");
@@ -860,100 +921,120 @@ fn palm(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandError> {
         free: None,
         springs: vec![],
     });
-    let dummy = Isometry3::translation(0.0, 0.0, -0.5 * lt[2]);
     match b.variant {
-        Variant::Rigid => {
-            let block = super::geometry::block_with_cavity(lt, lb, rho_t);
-            let i = block.inertia;
-            b.model.bodies.push(BodySpec {
-                name: "palm_wm".into(),
-                kind: "rigid".into(),
-                mass: Some(block.mass),
-                inertia: Some([i[(0, 0)], i[(1, 1)], i[(2, 2)]]),
-                ..Default::default()
-            });
-            b.marker("palm_wm", "bone", &origin);
-            b.marker("palm_wm", "dummy", &dummy);
-        }
-        Variant::Flexible => {
-            // The box generator spans [0, l]: the mesh frame is shifted by half the edges.
-            let h = b.p.v("mesh.element_size");
-            let half = Vector3::new(0.5 * lt[0], 0.5 * lt[1], 0.5 * lt[2]);
-            let cmin = [
-                half.x - 0.5 * lb[0],
-                half.y - 0.5 * lb[1],
-                half.z - 0.5 * lb[2],
-            ];
-            let cmax = [
-                half.x + 0.5 * lb[0],
-                half.y + 0.5 * lb[1],
-                half.z + 0.5 * lb[2],
-            ];
-            let recipe = MeshRecipe::Block(BoxCavitySpec {
-                outer: BoxSpec {
-                    lx: lt[0],
-                    ly: lt[1],
-                    lz: lt[2],
-                    size: h,
-                    order: b.order(),
-                },
-                cavity_min: cmin,
-                cavity_max: cmax,
-            });
-            let (x0, x1) = (half.x - 0.3 * lt[0], half.x + 0.3 * lt[0]);
-            let (y0, y1) = (half.y - 0.3 * lt[1], half.y + 0.3 * lt[1]);
-            let tol = 1e-9 * lt[2];
-            let mut patches = BTreeMap::new();
-            patches.insert(
-                "dummy".to_string(),
-                format!("box:{x0},{x1},{y0},{y1},{},{}", -tol, tol),
-            );
-            let spec = ReductionSpec {
-                mesh: b.files.mesh_dir.join("palm_wm.msh"),
-                material: b.tissue()?,
-                patches,
-                interfaces: vec![
-                    InterfaceSpec {
-                        name: "bone".into(),
-                        set: "cavity".into(),
-                        spider: Spider::Rigid,
-                        weighting: Weighting::default(),
-                        position: Some([half.x, half.y, half.z]),
-                    },
-                    InterfaceSpec {
-                        name: "dummy".into(),
-                        set: "dummy".into(),
-                        spider: Spider::Rigid,
-                        weighting: Weighting::default(),
-                        position: Some([half.x, half.y, 0.0]),
-                    },
-                ],
-                max_freq_hz: b.p.v("reduction.cutoff"),
-                damping: Damping::ConstantRatio {
-                    ratio: b.p.v("tissue.damping_ratio"),
-                },
-                keep_shapes: false,
-                refine: false, // as for the finger wobbling masses
-                invariants: true,
-                residual_vectors: b.p.v("reduction.residual_vectors") as usize,
-            };
-            let cache = b.files.cache_dir.join("palm_wm.mfb");
-            b.model.bodies.push(BodySpec {
-                name: "palm_wm".into(),
-                kind: "flexible".into(),
-                position: Some(arr(-half)),
-                reduction: Some(spec.clone()),
-                cache: Some(cache.display().to_string()),
-                ..Default::default()
-            });
-            b.wobbling_masses.push(WobblingMassMesh {
-                body: "palm_wm".into(),
-                recipe,
-                spec,
-                cache,
-            });
-        }
+        Variant::Rigid => palm_wm_rigid(b, g),
+        Variant::Flexible => palm_wm_flexible(b, g)?,
     }
+    palm_bushing(b);
+    b.bones.push("palm".into());
+    b.wobbling.push("palm_wm".into());
+    Ok(())
+}
+
+/// The rigid palm wobbling mass: the tissue block minus the bone cavity.
+fn palm_wm_rigid(b: &mut Builder<'_>, g: &HandGeometry) {
+    let (lb, lt) = (g.palm_bone, g.palm_tissue);
+    let rho_t = b.p.v("tissue.density");
+    let origin = Isometry3::identity();
+    let dummy = Isometry3::translation(0.0, 0.0, -0.5 * lt[2]);
+    let block = super::geometry::block_with_cavity(lt, lb, rho_t);
+    let i = block.inertia;
+    b.model.bodies.push(BodySpec {
+        name: "palm_wm".into(),
+        kind: "rigid".into(),
+        mass: Some(block.mass),
+        inertia: Some([i[(0, 0)], i[(1, 1)], i[(2, 2)]]),
+        ..Default::default()
+    });
+    b.marker("palm_wm", "bone", &origin);
+    b.marker("palm_wm", "dummy", &dummy);
+}
+
+/// The flexible palm wobbling mass: a meshed block with a box cavity, reduced with the bone
+/// interface on the cavity and an interaction dummy on the palmar face.
+fn palm_wm_flexible(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandError> {
+    let (lb, lt) = (g.palm_bone, g.palm_tissue);
+    // The box generator spans [0, l]: the mesh frame is shifted by half the edges.
+    let h = b.p.v("mesh.element_size");
+    let half = Vector3::new(0.5 * lt[0], 0.5 * lt[1], 0.5 * lt[2]);
+    let cmin = [
+        half.x - 0.5 * lb[0],
+        half.y - 0.5 * lb[1],
+        half.z - 0.5 * lb[2],
+    ];
+    let cmax = [
+        half.x + 0.5 * lb[0],
+        half.y + 0.5 * lb[1],
+        half.z + 0.5 * lb[2],
+    ];
+    let recipe = MeshRecipe::Block(BoxCavitySpec {
+        outer: BoxSpec {
+            lx: lt[0],
+            ly: lt[1],
+            lz: lt[2],
+            size: h,
+            order: b.order(),
+        },
+        cavity_min: cmin,
+        cavity_max: cmax,
+    });
+    let (x0, x1) = (half.x - 0.3 * lt[0], half.x + 0.3 * lt[0]);
+    let (y0, y1) = (half.y - 0.3 * lt[1], half.y + 0.3 * lt[1]);
+    let tol = 1e-9 * lt[2];
+    let mut patches = BTreeMap::new();
+    patches.insert(
+        "dummy".to_string(),
+        format!("box:{x0},{x1},{y0},{y1},{},{}", -tol, tol),
+    );
+    let spec = ReductionSpec {
+        mesh: b.files.mesh_dir.join("palm_wm.msh"),
+        material: b.tissue()?,
+        patches,
+        interfaces: vec![
+            InterfaceSpec {
+                name: "bone".into(),
+                set: "cavity".into(),
+                spider: Spider::Rigid,
+                weighting: Weighting::default(),
+                position: Some([half.x, half.y, half.z]),
+            },
+            InterfaceSpec {
+                name: "dummy".into(),
+                set: "dummy".into(),
+                spider: Spider::Rigid,
+                weighting: Weighting::default(),
+                position: Some([half.x, half.y, 0.0]),
+            },
+        ],
+        max_freq_hz: b.p.v("reduction.cutoff"),
+        damping: Damping::ConstantRatio {
+            ratio: b.p.v("tissue.damping_ratio"),
+        },
+        keep_shapes: false,
+        refine: false, // as for the finger wobbling masses
+        invariants: true,
+        residual_vectors: b.p.v("reduction.residual_vectors") as usize,
+    };
+    let cache = b.files.cache_dir.join("palm_wm.mfb");
+    b.model.bodies.push(BodySpec {
+        name: "palm_wm".into(),
+        kind: "flexible".into(),
+        position: Some(arr(-half)),
+        reduction: Some(spec.clone()),
+        cache: Some(cache.display().to_string()),
+        ..Default::default()
+    });
+    b.wobbling_masses.push(WobblingMassMesh {
+        body: "palm_wm".into(),
+        recipe,
+        spec,
+        cache,
+    });
+    Ok(())
+}
+
+/// The palm's bone–wobbling-mass bushing.
+fn palm_bushing(b: &mut Builder<'_>) {
     // The palm's bushing markers keep the palm axes (those of the flexible mesh's interface):
     // axial = palm x.
     let k = |s: &str| b.p.v(&format!("palm.bushing.{s}"));
@@ -982,9 +1063,6 @@ fn palm(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandError> {
         damping: Some(OneOrSix::Six(damping)),
         ..Default::default()
     });
-    b.bones.push("palm".into());
-    b.wobbling.push("palm_wm".into());
-    Ok(())
 }
 
 /// Paths for an exported model: meshes in `STEM-meshes/` and the cache in `STEM-cache/` beside

@@ -189,71 +189,163 @@ fn spec(key: String, unit: &'static str, range: Range, doc: &str) -> ParamSpec {
 
 /// Every parameter of the hand model, in file order.
 pub fn schema() -> Vec<ParamSpec> {
-    use Range::*;
     let mut s = Vec::new();
-    add(
-        &mut s,
+    add_table(&mut s, MATERIAL_MESH_REDUCTION);
+    palm(&mut s);
+    add_table(&mut s, CONTACT_HANDLE_DUMMY_RIG);
+    rig_coupling(&mut s);
+    thumb(&mut s);
+    for f in FINGERS {
+        finger(&mut s, f);
+    }
+    s
+}
+
+/// One parameter of a table: key, unit, admissible range, description.
+type Entry = (&'static str, &'static str, Range, &'static str);
+
+/// The tissue and bone materials, the meshes and the reduction.
+const MATERIAL_MESH_REDUCTION: &[Entry] = &[
+    (
         "bone.density",
         "kg/m^3",
-        Positive,
+        Range::Positive,
         "density of the bones",
-    );
-    add(
-        &mut s,
+    ),
+    (
         "tissue.youngs_modulus",
         "Pa",
-        Positive,
+        Range::Positive,
         "Young's modulus of the soft tissue (wobbling masses)",
-    );
-    add(
-        &mut s,
+    ),
+    (
         "tissue.poisson_ratio",
         "1",
-        Open(-1.0, 0.5),
+        Range::Open(-1.0, 0.5),
         "Poisson ratio of the soft tissue",
-    );
-    add(
-        &mut s,
+    ),
+    (
         "tissue.density",
         "kg/m^3",
-        Positive,
+        Range::Positive,
         "density of the soft tissue (wobbling masses)",
-    );
-    add(
-        &mut s,
+    ),
+    (
         "tissue.damping_ratio",
         "1",
-        ClosedOpen(0.0, 1.0),
-        "modal damping ratio of the flexible wobbling masses (constant, every elastic mode)",
-    );
-    add(
-        &mut s,
+        Range::ClosedOpen(0.0, 1.0),
+        "modal damping ratio of each free-free orthonormal elastic mode of a flexible wobbling mass (constant; the ADAMS/Flex convention, not the damping of the assembled hand's modes)",
+    ),
+    (
         "mesh.element_size",
         "m",
-        Positive,
+        Range::Positive,
         "target element size of the wobbling-mass meshes",
-    );
-    add(
-        &mut s,
+    ),
+    (
         "mesh.order",
         "1",
-        OneOf(&[1, 2]),
+        Range::OneOf(&[1, 2]),
         "element order: 1 = Tet4, 2 = Tet10",
-    );
-    add(
-        &mut s,
+    ),
+    (
         "reduction.cutoff",
         "Hz",
-        Positive,
+        Range::Positive,
         "keep every fixed-interface mode below this frequency",
-    );
-    add(
-        &mut s,
+    ),
+    (
         "reduction.residual_vectors",
         "1",
-        OneOf(&[0, 1, 2]),
+        Range::OneOf(&[0, 1, 2]),
         "residual-vector order of the flexible wobbling masses: 0 = plain Craig-Bampton, 1 or 2 blocks of residual vectors",
-    );
+    ),
+];
+
+/// The contact law, the handle, the interaction-dummy patches and the rig's load and band.
+const CONTACT_HANDLE_DUMMY_RIG: &[Entry] = &[
+    (
+        "contact.stiffness",
+        "N/m^e",
+        Range::Positive,
+        "penalty stiffness k of the contact force k*delta^e",
+    ),
+    (
+        "contact.exponent",
+        "1",
+        Range::Closed(1.0, 3.0),
+        "exponent e of the contact force k*delta^e",
+    ),
+    (
+        "contact.damping",
+        "N*s/m",
+        Range::NonNegative,
+        "maximum contact damping, reached at the penetration depth",
+    ),
+    (
+        "contact.penetration_depth",
+        "m",
+        Range::Positive,
+        "penetration over which the contact damping ramps up",
+    ),
+    (
+        "handle.diameter",
+        "m",
+        Range::Positive,
+        "diameter of the cylindrical handle",
+    ),
+    (
+        "dummy.angle_deg",
+        "deg",
+        Range::Open(0.0, 180.0),
+        "angular width of each interaction-dummy patch on the palmar side of a wobbling mass",
+    ),
+    (
+        "dummy.length_fraction",
+        "1",
+        Range::Closed(0.05, 1.0),
+        "axial length of each interaction-dummy patch as a fraction of the wobbling-mass length",
+    ),
+    (
+        "rig.preload",
+        "N",
+        Range::Positive,
+        "static pull on the handle towards the finger",
+    ),
+    (
+        "rig.amplitude",
+        "N",
+        Range::Positive,
+        "amplitude of the harmonic force on the handle",
+    ),
+    (
+        "rig.f_min",
+        "Hz",
+        Range::Positive,
+        "lowest frequency of the impedance sweep",
+    ),
+    (
+        "rig.f_max",
+        "Hz",
+        Range::Positive,
+        "highest frequency of the impedance sweep",
+    ),
+    (
+        "rig.f_step",
+        "Hz",
+        Range::Positive,
+        "frequency step of the impedance sweep",
+    ),
+];
+
+fn add_table(s: &mut Vec<ParamSpec>, table: &[Entry]) {
+    for &(key, unit, range, doc) in table {
+        add(s, key, unit, range, doc);
+    }
+}
+
+/// The palm block: its wobbling mass, its bone and their bushing.
+fn palm(s: &mut Vec<ParamSpec>) {
     for (k, d) in [
         (
             "length",
@@ -271,112 +363,35 @@ pub fn schema() -> Vec<ParamSpec> {
         ("bone_width", "palm bone block: width (y)"),
         ("bone_thickness", "palm bone block: thickness (z)"),
     ] {
-        add(&mut s, &format!("palm.{k}"), "m", Positive, d);
+        add(s, &format!("palm.{k}"), "m", Range::Positive, d);
     }
-    bushing(&mut s, "palm");
-    add(
-        &mut s,
-        "contact.stiffness",
-        "N/m^e",
-        Positive,
-        "penalty stiffness k of the contact force k*delta^e",
-    );
-    add(
-        &mut s,
-        "contact.exponent",
-        "1",
-        Closed(1.0, 3.0),
-        "exponent e of the contact force k*delta^e",
-    );
-    add(
-        &mut s,
-        "contact.damping",
-        "N*s/m",
-        NonNegative,
-        "maximum contact damping, reached at the penetration depth",
-    );
-    add(
-        &mut s,
-        "contact.penetration_depth",
-        "m",
-        Positive,
-        "penetration over which the contact damping ramps up",
-    );
-    add(
-        &mut s,
-        "handle.diameter",
-        "m",
-        Positive,
-        "diameter of the cylindrical handle",
-    );
-    add(
-        &mut s,
-        "dummy.angle_deg",
-        "deg",
-        Open(0.0, 180.0),
-        "angular width of each interaction-dummy patch on the palmar side of a wobbling mass",
-    );
-    add(
-        &mut s,
-        "dummy.length_fraction",
-        "1",
-        Closed(0.05, 1.0),
-        "axial length of each interaction-dummy patch as a fraction of the wobbling-mass length",
-    );
-    add(
-        &mut s,
-        "rig.preload",
-        "N",
-        Positive,
-        "static pull on the handle towards the finger",
-    );
-    add(
-        &mut s,
-        "rig.amplitude",
-        "N",
-        Positive,
-        "amplitude of the harmonic force on the handle",
-    );
-    add(
-        &mut s,
-        "rig.f_min",
-        "Hz",
-        Positive,
-        "lowest frequency of the impedance sweep",
-    );
-    add(
-        &mut s,
-        "rig.f_max",
-        "Hz",
-        Positive,
-        "highest frequency of the impedance sweep",
-    );
-    add(
-        &mut s,
-        "rig.f_step",
-        "Hz",
-        Positive,
-        "frequency step of the impedance sweep",
-    );
+    bushing(s, "palm");
+}
+
+/// The coupling dummy's spring-damper to ground (the rest of the hand and the arm).
+fn rig_coupling(s: &mut Vec<ParamSpec>) {
     for ax in ["x", "y", "z"] {
         add(
-            &mut s,
+            s,
             &format!("rig.coupling_k_{ax}"),
             "N/m",
-            Positive,
+            Range::Positive,
             "stiffness of the coupling dummy's spring to ground (rest of hand and arm)",
         );
     }
     for ax in ["x", "y", "z"] {
         add(
-            &mut s,
+            s,
             &format!("rig.coupling_c_{ax}"),
             "N*s/m",
-            NonNegative,
+            Range::NonNegative,
             "damping of the coupling dummy's spring to ground",
         );
     }
-    // Thumb: CMC and MCP cardans, IP hinge.
+}
+
+/// The thumb: CMC position, CMC and MCP cardans, IP hinge, its segments.
+fn thumb(s: &mut Vec<ParamSpec>) {
     for (k, d) in [
         (
             "position_x",
@@ -391,29 +406,30 @@ pub fn schema() -> Vec<ParamSpec> {
             "CMC joint centre in the palm frame, z (dorsal)",
         ),
     ] {
-        s.push(spec(format!("thumb.cmc.{k}"), "m", Any, d));
+        s.push(spec(format!("thumb.cmc.{k}"), "m", Range::Any, d));
     }
-    cardan(&mut s, "thumb.cmc");
-    cardan(&mut s, "thumb.mcp");
-    hinge(&mut s, "thumb.ip");
+    cardan(s, "thumb.cmc");
+    cardan(s, "thumb.mcp");
+    hinge(s, "thumb.ip");
     for seg in THUMB_SEGMENTS {
-        segment(&mut s, &format!("thumb.{seg}"), seg == "distal");
+        segment(s, &format!("thumb.{seg}"), seg == "distal");
     }
-    for f in FINGERS {
-        s.push(spec(
-            format!("{f}.mcp.position_y"),
-            "m",
-            Any,
-            "MCP joint centre on the distal edge of the palm bone, y (radial)",
-        ));
-        cardan(&mut s, &format!("{f}.mcp"));
-        hinge(&mut s, &format!("{f}.pip"));
-        hinge(&mut s, &format!("{f}.dip"));
-        for seg in FINGER_SEGMENTS {
-            segment(&mut s, &format!("{f}.{seg}"), seg == "distal");
-        }
+}
+
+/// A long finger: MCP position and cardan, PIP and DIP hinges, its three segments.
+fn finger(s: &mut Vec<ParamSpec>, f: &str) {
+    s.push(spec(
+        format!("{f}.mcp.position_y"),
+        "m",
+        Range::Any,
+        "MCP joint centre on the distal edge of the palm bone, y (radial)",
+    ));
+    cardan(s, &format!("{f}.mcp"));
+    hinge(s, &format!("{f}.pip"));
+    hinge(s, &format!("{f}.dip"));
+    for seg in FINGER_SEGMENTS {
+        segment(s, &format!("{f}.{seg}"), seg == "distal");
     }
-    s
 }
 
 fn bushing(s: &mut Vec<ParamSpec>, owner: &str) {
