@@ -16,7 +16,7 @@
 //! Run: `cargo bench --bench hand` (all) or `cargo bench --bench hand -- compare` (by prefix).
 
 use modalflex::hand::HandParams;
-use modalflex::hand::build::{FileLayout, Variant, build_hand};
+use modalflex::hand::build::{FileLayout, Rig, Variant, build_hand};
 use modalflex::hand::compare::{MemoryFlexSource, reduce_all, run_variant};
 use modalflex::mbs::frf::{FrfOptions, Probe, frf};
 use modalflex::mbs::linearise::linearise;
@@ -52,7 +52,7 @@ fn compare_once(p: &HandParams, cache: &Path) -> Run {
     let mut st = [0.0; 5];
     let mut modes = Vec::new();
     for v in [Variant::Rigid, Variant::Flexible] {
-        let r = run_variant(p, v, cache, &|_| {}).expect("rig run");
+        let r = run_variant(p, Rig::Middle, v, cache, &|_| {}).expect("rig run");
         st[0] += r.timing.meshing;
         st[1] += r.timing.reduction;
         st[2] += r.timing.build;

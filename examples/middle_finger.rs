@@ -15,7 +15,7 @@
 //! quick. `tests/example_middle_finger.rs` runs [`study`] on an 8 mm mesh.
 
 use modalflex::hand::HandParams;
-use modalflex::hand::build::{Variant, build_rig};
+use modalflex::hand::build::{Rig, Variant, build_rig};
 use modalflex::hand::compare::{layout, reduce_all, run_rig, run_variant, settle_rig};
 use modalflex::mbs::linearise::linearise;
 use modalflex::mbs::modes::modes;
@@ -44,7 +44,7 @@ pub fn study(p: &HandParams, cache: &Path) -> Result<Study, Box<dyn std::error::
         modulus: Vec::new(),
     };
     for v in [Variant::Rigid, Variant::Flexible] {
-        let r = run_variant(p, v, cache, &|m| eprintln!("{m}"))?;
+        let r = run_variant(p, Rig::Middle, v, cache, &|m| eprintln!("{m}"))?;
         s.finger_mass_kg = r.finger_mass_kg;
         s.variants
             .push((v.name(), r.bodies, r.dofs, r.resonance_hz));

@@ -2,7 +2,7 @@
 //! input.
 
 use modalflex::hand::HandParams;
-use modalflex::hand::build::Variant;
+use modalflex::hand::build::{Rig, Variant};
 use modalflex::hand::compare::{Measured, fit_variant, read_measured, run_variant};
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -241,7 +241,7 @@ fn coarse() -> HandParams {
 }
 
 fn synthetic(p: &HandParams, variant: Variant, cache: &Path, dir: &Path) -> Measured {
-    let run = run_variant(p, variant, cache, &|_| {}).unwrap();
+    let run = run_variant(p, Rig::Middle, variant, cache, &|_| {}).unwrap();
     let f = dir.join(format!("target-{}.csv", variant.name()));
     write_data(&f, &run.impedance, 1);
     read_measured(&f, 10.0, 500.0).unwrap()
@@ -262,6 +262,7 @@ fn fitting_recovers_a_synthetic_target_rigid() {
     ];
     let fit = fit_variant(
         &base,
+        Rig::Middle,
         Variant::Rigid,
         &cache,
         &data,
@@ -298,6 +299,7 @@ fn fitting_recovers_a_synthetic_target_flexible_by_rescaling_the_reductions() {
     ];
     let fit = fit_variant(
         &base,
+        Rig::Middle,
         Variant::Flexible,
         &cache,
         &data,

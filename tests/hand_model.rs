@@ -2,7 +2,7 @@
 //! and the flexible variant's rigid limit.
 
 use modalflex::hand::HandParams;
-use modalflex::hand::build::{FileLayout, Variant, build_hand, build_rig};
+use modalflex::hand::build::{FileLayout, Rig, Variant, build_hand, build_rig};
 use modalflex::hand::compare::{MemoryFlexSource, ReducedSet, run_rig, run_variant};
 use modalflex::mbs::statics::{StaticOptions, solve_statics};
 use std::f64::consts::PI;
@@ -120,37 +120,73 @@ fn rigid_hand_mass_is_the_sum_of_volumes_times_densities() {
     assert!((r.mass_kg - finger).abs() < 1e-12 * finger);
 }
 
+/// Every finger's rig at the defaults: the pull reaches ground through the coupling springs
+/// alone, both pads press on the handle, the resonance lies inside the band, and the rig's
+/// mass is its finger's.
 #[test]
-fn rig_statics_carries_the_preload() {
+fn every_finger_rig_carries_the_preload_on_both_pads() {
     let p = HandParams::defaults();
     let dir = tempfile::tempdir().unwrap();
-    let rig = build_rig(&p, Variant::Rigid, &layout(dir.path())).unwrap();
-    let sys = rig
-        .model
-        .build(dir.path(), &mut MemoryFlexSource::default())
-        .unwrap();
-    let eq = solve_statics(&sys, &StaticOptions::default()).unwrap();
-    let m = sys.marker("coupling.ground").unwrap();
-    let d = sys.marker_position(&eq.state, m) - sys.marker_position(&sys.initial_state(), m);
-    // The coupling dummy's springs to ground are the only path of the pull to ground along the
-    // pull direction (the prismatic joint reacts across it only).
-    let k = [
-        p.get("rig.coupling_k_x").unwrap(),
-        p.get("rig.coupling_k_y").unwrap(),
-        p.get("rig.coupling_k_z").unwrap(),
-    ];
-    let spring = nalgebra::Vector3::new(-k[0] * d.x, -k[1] * d.y, -k[2] * d.z);
-    let u = nalgebra::Vector3::from(rig.rig.as_ref().unwrap().pull);
-    let preload = p.get("rig.preload").unwrap();
-    assert!(
-        (spring.dot(&u) + preload).abs() < 1e-9,
-        "{} N",
-        spring.dot(&u) + preload
-    );
-    // Both contacts carry load at the equilibrium (the hook grip presses on the handle).
-    for c in sys.contact_states(&eq.state) {
-        assert!(c.force > 0.0 && c.penetration > 0.0, "{c:?}");
+    assert_eq!(Rig::default(), Rig::Middle);
+    for rig_kind in Rig::ALL {
+        let name = rig_kind.name();
+        let rig = rig_kind
+            .build(&p, Variant::Rigid, &layout(dir.path()))
+            .unwrap();
+        assert_eq!(rig.model.model.name, format!("{name}-finger-rig-rigid"));
+        let finger = mass_from_params(&p, &[(name, &["proximal", "middle", "distal"])], false);
+        assert!((rig.mass_kg - finger).abs() < 1e-12 * finger, "{name}");
+        let sys = rig
+            .model
+            .build(dir.path(), &mut MemoryFlexSource::default())
+            .unwrap();
+        let eq = solve_statics(&sys, &StaticOptions::default()).unwrap();
+        let m = sys.marker("coupling.ground").unwrap();
+        let d = sys.marker_position(&eq.state, m) - sys.marker_position(&sys.initial_state(), m);
+        // The coupling dummy's springs to ground are the only path of the pull to ground along
+        // the pull direction (the prismatic joint reacts across it only).
+        let k = [
+            p.get("rig.coupling_k_x").unwrap(),
+            p.get("rig.coupling_k_y").unwrap(),
+            p.get("rig.coupling_k_z").unwrap(),
+        ];
+        let spring = nalgebra::Vector3::new(-k[0] * d.x, -k[1] * d.y, -k[2] * d.z);
+        let u = nalgebra::Vector3::from(rig.rig.as_ref().unwrap().pull);
+        let preload = p.get("rig.preload").unwrap();
+        assert!(
+            (spring.dot(&u) + preload).abs() < 1e-9,
+            "{name}: {} N",
+            spring.dot(&u) + preload
+        );
+        // Both contacts carry load at the equilibrium (the hook grip presses on the handle).
+        let contacts = sys.contact_states(&eq.state);
+        assert_eq!(contacts.len(), 2, "{name}");
+        for c in contacts {
+            assert!(c.force > 0.0 && c.penetration > 0.0, "{name}: {c:?}");
+        }
+        // The resonance (|Z| minimum) strictly inside the band.
+        let run = run_variant(&p, rig_kind, Variant::Rigid, dir.path(), &|_| {}).unwrap();
+        let (f0, f1) = (p.get("rig.f_min").unwrap(), p.get("rig.f_max").unwrap());
+        assert!(
+            run.resonance_hz > f0 && run.resonance_hz < f1,
+            "{name}: resonance {} Hz",
+            run.resonance_hz
+        );
+        // The middle rig is build_rig's.
+        if rig_kind == Rig::Middle {
+            let z = build_rig(&p, Variant::Rigid, &layout(dir.path())).unwrap();
+            assert_eq!(
+                toml::to_string(&z.model).unwrap(),
+                toml::to_string(&rig.model).unwrap()
+            );
+        }
     }
+    assert!(
+        Rig::parse("thumb")
+            .unwrap_err()
+            .to_string()
+            .contains("index, middle, ring, little")
+    );
 }
 
 #[test]
@@ -211,8 +247,8 @@ fn flexible_rig_with_stiff_tissue_equals_the_rigid_rig() {
     let mut p = HandParams::defaults();
     p.set("tissue.youngs_modulus", 1e10).unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let rigid = run_variant(&p, Variant::Rigid, dir.path(), &|_| {}).unwrap();
-    let flex = run_variant(&p, Variant::Flexible, dir.path(), &|_| {}).unwrap();
+    let rigid = run_variant(&p, Rig::Middle, Variant::Rigid, dir.path(), &|_| {}).unwrap();
+    let flex = run_variant(&p, Rig::Middle, Variant::Flexible, dir.path(), &|_| {}).unwrap();
     // Stiff tissue: no fixed-interface mode below the cutoff, the bodies are (nearly) rigid.
     assert!(
         flex.reduced.iter().all(|r| r.modes_kept == 0),

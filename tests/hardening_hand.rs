@@ -8,7 +8,7 @@ use std::process::Command;
 use std::time::Instant;
 
 use modalflex::hand::HandParams;
-use modalflex::hand::build::{FileLayout, Variant, build_rig};
+use modalflex::hand::build::{FileLayout, Rig, Variant, build_rig};
 
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_modalflex")
@@ -117,7 +117,7 @@ fn the_rigid_variant_accepts_only_keys_it_depends_on() {
     // The defaults are fittable on both variants.
     for v in [Variant::Rigid, Variant::Flexible] {
         assert_eq!(
-            check_fit_params(&p, v, &default_fit_params())
+            check_fit_params(&p, Rig::Middle, v, &default_fit_params(Rig::Middle))
                 .unwrap()
                 .len(),
             14
@@ -126,19 +126,19 @@ fn the_rigid_variant_accepts_only_keys_it_depends_on() {
     // The tissue modulus and damping ratio only on the flexible one.
     for k in ["tissue.youngs_modulus", "tissue.damping_ratio"] {
         assert!(
-            check_fit_params(&p, Variant::Rigid, &keys(&[k])).is_err(),
+            check_fit_params(&p, Rig::Middle, Variant::Rigid, &keys(&[k])).is_err(),
             "{k}"
         );
         assert!(
-            check_fit_params(&p, Variant::Flexible, &keys(&[k])).is_ok(),
+            check_fit_params(&p, Rig::Middle, Variant::Flexible, &keys(&[k])).is_ok(),
             "{k}"
         );
     }
     // The density of the tissue moves the rigid wobbling masses: accepted.
-    assert!(check_fit_params(&p, Variant::Rigid, &keys(&["tissue.density"])).is_ok());
+    assert!(check_fit_params(&p, Rig::Middle, Variant::Rigid, &keys(&["tissue.density"])).is_ok());
     // The thumb's and the ring finger's joints are not in the middle-finger rig.
     for k in ["thumb.ip.k_flexion", "ring.pip.c_flexion"] {
-        let e = check_fit_params(&p, Variant::Rigid, &keys(&[k])).unwrap_err();
+        let e = check_fit_params(&p, Rig::Middle, Variant::Rigid, &keys(&[k])).unwrap_err();
         assert!(e.to_string().contains("no effect"), "{k}: {e}");
     }
 }
@@ -245,5 +245,61 @@ fn the_hand_reduces_its_meshes_in_memory_and_keeps_the_file_keys() {
     assert_ne!(
         w.spec.key().unwrap(),
         w.spec.key_for(&g.mesh, &g.sha256).unwrap()
+    );
+}
+
+/// `compare --rig`: the rigs are listed, an unknown one is refused before any work, and a
+/// rig other than the middle finger's runs both variants with its own bodies and contacts.
+#[test]
+fn compare_runs_the_named_finger_rig() {
+    let (ok, out, _) = run(&["compare", "--list-rigs"]);
+    assert!(ok);
+    let names: Vec<&str> = out
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .collect();
+    assert_eq!(names, ["index", "middle", "ring", "little"]);
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("out");
+    let (ok, _, err) = run(&["compare", "--rig", "thumb", "-o", out_dir.to_str().unwrap()]);
+    assert!(
+        !ok && err.contains("--rig") && err.contains("thumb"),
+        "{err}"
+    );
+    assert!(!out_dir.exists(), "nothing may be written for a bad rig");
+    let params = coarse_params(dir.path());
+    let (ok, _, err) = run(&[
+        "compare",
+        "--rig",
+        "ring",
+        "--params",
+        params.to_str().unwrap(),
+        "-o",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(s["rig"], "ring");
+    let bodies: Vec<&str> = s["wobbling_masses"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|w| w["body"].as_str().unwrap())
+        .collect();
+    assert!(bodies.iter().all(|b| b.starts_with("ring_")), "{bodies:?}");
+    for v in ["rigid", "flexible"] {
+        let contacts = s["statics"][v]["contacts"].as_array().unwrap();
+        assert_eq!(contacts.len(), 2);
+        for c in contacts {
+            assert!(c["name"].as_str().unwrap().starts_with("ring_"));
+            assert!(c["force_n"].as_f64().unwrap() > 0.0, "{v}: {c}");
+        }
+    }
+    let csv = std::fs::read_to_string(out_dir.join("impedance.csv")).unwrap();
+    assert_eq!(
+        csv.lines().next().unwrap(),
+        "freq_hz,rigid_mag,rigid_phase_deg,flexible_mag,flexible_phase_deg"
     );
 }

@@ -52,6 +52,67 @@ impl Variant {
     }
 }
 
+/// The impedance rigs: the hand paper's single-finger set-up (its Fig. 5) for each long
+/// finger. A rig is named on the command line by [`Rig::name`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Rig {
+    /// The index finger (digit II).
+    Index,
+    /// The middle finger (digit III), the paper's measured rig and the default.
+    #[default]
+    Middle,
+    /// The ring finger (digit IV).
+    Ring,
+    /// The little finger (digit V).
+    Little,
+}
+
+impl Rig {
+    /// Every rig, in list order.
+    pub const ALL: [Rig; 4] = [Rig::Index, Rig::Middle, Rig::Ring, Rig::Little];
+
+    /// The rig's name, also the finger's key prefix in the parameter file (`middle`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Rig::Index => "index",
+            Rig::Middle => "middle",
+            Rig::Ring => "ring",
+            Rig::Little => "little",
+        }
+    }
+
+    /// One line on what the rig is.
+    pub fn describe(self) -> String {
+        format!(
+            "{} finger: coupling dummy on a 3D spring-damper at the MCP, MCP cardan, PIP and DIP hinges, middle phalanx welded to the handle, proximal and distal pads in contact, preload and 1 N force along the pull (hand paper, Fig. 5)",
+            self.name()
+        )
+    }
+
+    /// The rig named `name`, or an error listing the rigs.
+    pub fn parse(name: &str) -> Result<Rig, HandError> {
+        Rig::ALL
+            .into_iter()
+            .find(|r| r.name() == name)
+            .ok_or_else(|| {
+                HandError::Option(format!(
+                    "unknown rig `{name}`; the rigs are {}",
+                    Rig::ALL.map(|r| r.name()).join(", ")
+                ))
+            })
+    }
+
+    /// Builds this rig (see [`build_finger_rig`]).
+    pub fn build(
+        self,
+        p: &HandParams,
+        variant: Variant,
+        files: &FileLayout,
+    ) -> Result<HandModel, HandError> {
+        build_finger_rig(p, self, variant, files)
+    }
+}
+
 /// Errors of building a hand model.
 #[derive(Debug, thiserror::Error)]
 pub enum HandError {
@@ -602,15 +663,28 @@ pub fn build_rig(
     variant: Variant,
     files: &FileLayout,
 ) -> Result<HandModel, HandError> {
+    build_finger_rig(p, Rig::Middle, variant, files)
+}
+
+/// The single-finger impedance rig of [`build_rig`] for the finger of `rig`, from that
+/// finger's segments, joints and bushings in the parameter file. The model is named
+/// `FINGER-finger-rig-VARIANT`; the middle finger's is [`build_rig`]'s.
+pub fn build_finger_rig(
+    p: &HandParams,
+    rig: Rig,
+    variant: Variant,
+    files: &FileLayout,
+) -> Result<HandModel, HandError> {
+    let finger = rig.name();
     let g = hand_geometry(p);
     let seg = |s: &str| {
-        g.segment(&format!("middle.{s}"))
+        g.segment(&format!("{finger}.{s}"))
             .cloned()
-            .ok_or_else(|| HandError::Geometry(format!("no segment middle.{s}")))
+            .ok_or_else(|| HandError::Geometry(format!("no segment {finger}.{s}")))
     };
     let (prox, mid, dist) = (seg("proximal")?, seg("middle")?, seg("distal")?);
     let place = RigPlacement::new(p, &prox, &mid, &dist)?;
-    let mut b = Builder::new(p, variant, files, "middle-finger-rig");
+    let mut b = Builder::new(p, variant, files, &format!("{finger}-finger-rig"));
     b.model.statics = Some(StaticsSpec {
         tolerance: 1e-10,
         max_iterations: 100,
@@ -621,7 +695,8 @@ pub fn build_rig(
     let (wm_p, _) = b.segment(&prox, xp)?;
     let (wm_m, _) = b.segment(&mid, place.x_mid)?;
     let (wm_d, _) = b.segment(&dist, xd)?;
-    for j in g.joints.iter().filter(|j| j.name.starts_with("middle.")) {
+    let prefix = format!("{finger}.");
+    for j in g.joints.iter().filter(|j| j.name.starts_with(&prefix)) {
         let parent = if j.parent == "palm" {
             "coupling".to_string()
         } else {

@@ -16,7 +16,7 @@ use std::time::Instant;
 
 use nalgebra::Vector3;
 
-use super::build::{FileLayout, HandError, HandModel, Variant, build_rig};
+use super::build::{FileLayout, HandError, HandModel, Rig, Variant};
 use super::params::HandParams;
 use crate::biodyn::{FrequencyResponse, ResponseKind};
 use crate::mbs::bodies::FlexBody;
@@ -482,24 +482,26 @@ pub fn layout(cache: &Path) -> FileLayout {
 /// Builds, reduces and runs one variant from scratch (cache permitting).
 pub fn run_variant(
     p: &HandParams,
+    rig: Rig,
     variant: Variant,
     cache: &Path,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<VariantRun, HandError> {
-    run_variant_named(p, variant, cache, progress, "`reduction.cutoff`")
+    run_variant_named(p, rig, variant, cache, progress, "`reduction.cutoff`")
 }
 
 /// [`run_variant`] whose cutoff check names the cutoff as `cutoff_name` (e.g. `--cutoffs`
 /// when a study set it).
 fn run_variant_named(
     p: &HandParams,
+    rig: Rig,
     variant: Variant,
     cache: &Path,
     progress: &(dyn Fn(&str) + Sync),
     cutoff_name: &str,
 ) -> Result<VariantRun, HandError> {
     let files = layout(cache);
-    let model = build_rig(p, variant, &files)?;
+    let model = rig.build(p, variant, &files)?;
     let (set, meshing, reduction) = match variant {
         Variant::Rigid => (ReducedSet::default(), 0.0, 0.0),
         Variant::Flexible => reduce_all(&model, progress)?,
@@ -648,22 +650,18 @@ pub fn fittable(key: &str) -> bool {
         )
 }
 
-/// The parameters fitted by default (14): the middle finger's joint torques (flexion stiffness
+/// The parameters fitted by default (14): the rig finger's joint torques (flexion stiffness
 /// and damping of MCP, PIP, DIP), its three bushings (radial stiffness and damping) and the
 /// coupling spring-damper along x.
-pub fn default_fit_params() -> Vec<String> {
+pub fn default_fit_params(rig: Rig) -> Vec<String> {
+    let f = rig.name();
     let mut v: Vec<String> = ["mcp", "pip", "dip"]
         .iter()
-        .flat_map(|j| {
-            [
-                format!("middle.{j}.k_flexion"),
-                format!("middle.{j}.c_flexion"),
-            ]
-        })
+        .flat_map(|j| [format!("{f}.{j}.k_flexion"), format!("{f}.{j}.c_flexion")])
         .collect();
     for s in ["proximal", "middle", "distal"] {
-        v.push(format!("middle.{s}.bushing.k_radial"));
-        v.push(format!("middle.{s}.bushing.c_radial"));
+        v.push(format!("{f}.{s}.bushing.k_radial"));
+        v.push(format!("{f}.{s}.bushing.c_radial"));
     }
     v.extend(["rig.coupling_k_x", "rig.coupling_c_x"].map(String::from));
     v
@@ -751,11 +749,13 @@ const FLEXIBLE_ONLY: [&str; 2] = ["tissue.youngs_modulus", "tissue.damping_ratio
 /// for the flexible one.
 pub fn check_fit_params(
     p: &HandParams,
+    rig: Rig,
     variant: Variant,
     items: &[String],
 ) -> Result<Vec<FitParam>, HandError> {
     let fps = parse_fit_params(p, items)?;
     let name = variant.name();
+    let rig_name = rig.name();
     for f in &fps {
         for (what, b) in [("lower", f.lo), ("upper", f.hi)] {
             let mut q = p.clone();
@@ -785,7 +785,7 @@ pub fn check_fit_params(
     let (f0, f1) = (p.v("rig.f_min"), p.v("rig.f_max"));
     let freqs: Vec<f64> = (0..8).map(|i| f0 + (f1 - f0) * i as f64 / 7.0).collect();
     let z = |q: &HandParams| -> Result<Vec<crate::biodyn::c64>, HandError> {
-        let model = build_rig(q, Variant::Rigid, &files)?;
+        let model = rig.build(q, Variant::Rigid, &files)?;
         Ok(run_rig_at(q, &model, &ReducedSet::default(), &freqs)?
             .impedance
             .values()
@@ -808,7 +808,7 @@ pub fn check_fit_params(
         }
         if moved == Some(false) {
             return Err(HandError::Option(format!(
-                "--fit-params: `{}` has no effect on the middle-finger rig ({name} variant): the rig is built from the middle finger, the coupling, the contact and the handle",
+                "--fit-params: `{}` has no effect on the {rig_name}-finger rig ({name} variant): the rig is built from the {rig_name} finger, the coupling, the contact and the handle",
                 f.key
             )));
         }
@@ -819,6 +819,7 @@ pub fn check_fit_params(
 /// The rig as a [`crate::biodyn::fit::ResponseModel`] of the fitted parameters.
 struct RigModel<'a> {
     base: HandParams,
+    rig: Rig,
     variant: Variant,
     files: FileLayout,
     set: &'a ReducedSet,
@@ -839,7 +840,7 @@ impl crate::biodyn::fit::ResponseModel for RigModel<'_> {
         for (k, v) in self.keys.iter().zip(x) {
             p.set(k, *v).map_err(|e| err(e.into()))?;
         }
-        let model = build_rig(&p, self.variant, &self.files).map_err(err)?;
+        let model = self.rig.build(&p, self.variant, &self.files).map_err(err)?;
         let run = run_rig_at(&p, &model, self.set, freqs_hz).map_err(err)?;
         Ok(run.impedance.values().to_vec())
     }
@@ -880,6 +881,7 @@ pub struct FitOutcome {
 /// from the cache) and rescales them for the tissue modulus and density in the loop.
 pub fn fit_variant(
     p: &HandParams,
+    rig: Rig,
     variant: Variant,
     cache: &Path,
     measured: &Measured,
@@ -888,16 +890,19 @@ pub fn fit_variant(
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<FitOutcome, HandError> {
     let t0 = Instant::now();
-    let items = keys.map(|k| k.to_vec()).unwrap_or_else(default_fit_params);
-    let fps = check_fit_params(p, variant, &items)?;
+    let items = keys
+        .map(|k| k.to_vec())
+        .unwrap_or_else(|| default_fit_params(rig));
+    let fps = check_fit_params(p, rig, variant, &items)?;
     let files = layout(cache);
-    let template = build_rig(p, variant, &files)?;
+    let template = rig.build(p, variant, &files)?;
     let set = match variant {
         Variant::Rigid => ReducedSet::default(),
         Variant::Flexible => reduce_all(&template, progress)?.0,
     };
     let model = RigModel {
         base: p.clone(),
+        rig,
         variant,
         files,
         set: &set,
@@ -945,7 +950,7 @@ pub fn fit_variant(
     for (k, v) in fps.iter().zip(&r.params) {
         fitted.set(&k.key, *v)?;
     }
-    let final_model = build_rig(&fitted, variant, &model.files)?;
+    let final_model = rig.build(&fitted, variant, &model.files)?;
     let impedance = run_rig(&fitted, &final_model, &set)?.impedance;
     // A fitted softer or heavier tissue moves every kept mode down: the rescaled bodies are
     // complete only below cutoff·√((E′/E)/(ρ′/ρ)).
@@ -1046,6 +1051,7 @@ fn deviation(z: &FrequencyResponse, z_ref: &FrequencyResponse) -> (f64, f64) {
 /// cutoff. `orders` empty = the parameter file's `reduction.residual_vectors`.
 pub fn truncation_study(
     p: &HandParams,
+    rig: Rig,
     cache: &Path,
     cutoffs: &[f64],
     orders: &[usize],
@@ -1077,7 +1083,7 @@ pub fn truncation_study(
             q.set("reduction.cutoff", c)?;
             q.set("reduction.residual_vectors", o as f64)?;
             let dir = study_cache(cache, c, o);
-            models.push(build_rig(&q, Variant::Flexible, &layout(&dir))?);
+            models.push(rig.build(&q, Variant::Flexible, &layout(&dir))?);
             qs.push(q);
         }
         let (sets, _, _) = reduce_all_orders(&models, progress)?;
@@ -1173,6 +1179,10 @@ pub struct CompareReport {
     pub target_error: Option<f64>,
     /// Wall time of the whole command (s).
     pub total_s: f64,
+    /// The rig the variants ran on.
+    pub rig: Rig,
+    /// Diameter of the handle (m), for the plot's title.
+    pub handle_diameter_m: f64,
 }
 
 impl CompareReport {
@@ -1191,6 +1201,8 @@ impl CompareReport {
             truncation: None,
             target_error: None,
             total_s: 0.0,
+            rig: Rig::default(),
+            handle_diameter_m: p.v("handle.diameter"),
         }
     }
 
@@ -1257,6 +1269,7 @@ impl CompareReport {
         }
         let stage = |f: &dyn Fn(&StageTimes) -> f64| per(&|r| json!(f(&r.timing)));
         let mut s = json!({
+            "rig": self.rig.name(),
             "params": self.params_source,
             "parameter_count": self.parameter_count,
             "bodies": per(&|r| json!(r.bodies)),
@@ -1406,7 +1419,11 @@ pub fn write_report(dir: &Path, r: &CompareReport) -> Result<Vec<PathBuf>, HandE
     crate::biodyn::plot::plot_comparison(
         Some(&svg),
         Some(&png),
-        "middle finger on the 40 mm handle: mechanical impedance at the handle",
+        &format!(
+            "{} finger on the {} mm handle: mechanical impedance at the handle",
+            r.rig.name(),
+            crate::modal::truncation::fmt_num(1e3 * r.handle_diameter_m)
+        ),
         &named,
         band.as_ref(),
     )
@@ -1457,7 +1474,10 @@ pub fn write_report(dir: &Path, r: &CompareReport) -> Result<Vec<PathBuf>, HandE
         files.push(path);
         // The deviation against the cutoff and the reduced DOFs, one line per order.
         let plot = crate::modal::truncation::StudyPlot {
-            title: "flexible middle finger: |Z| deviation from the highest cutoff and order".into(),
+            title: format!(
+                "flexible {} finger: |Z| deviation from the highest cutoff and order",
+                r.rig.name()
+            ),
             error_label: "relative deviation of Z".into(),
             error_names: ["max over the band".into(), "rms".into()],
             points: rows
@@ -1511,7 +1531,10 @@ pub fn write_report(dir: &Path, r: &CompareReport) -> Result<Vec<PathBuf>, HandE
         crate::biodyn::plot::plot_comparison(
             Some(&svg),
             Some(&png),
-            "flexible middle finger: impedance at each mode cutoff and residual-vector order",
+            &format!(
+                "flexible {} finger: impedance at each mode cutoff and residual-vector order",
+                r.rig.name()
+            ),
             &curves,
             None,
         )
@@ -1564,6 +1587,7 @@ pub fn check_cutoff(p: &HandParams, set: &ReducedSet, cutoff_name: &str) -> Resu
 /// the cheapest of the study and land in the cache, so the study reuses them.
 pub fn check_study_cutoffs(
     p: &HandParams,
+    rig: Rig,
     cache: &Path,
     cutoffs: &[f64],
     orders: &[usize],
@@ -1594,7 +1618,7 @@ pub fn check_study_cutoffs(
         .unwrap_or(p.v("reduction.residual_vectors") as usize);
     q.set("reduction.residual_vectors", o as f64)?;
     let dir = study_cache(cache, low, o);
-    let model = build_rig(&q, Variant::Flexible, &layout(&dir))?;
+    let model = rig.build(&q, Variant::Flexible, &layout(&dir))?;
     let (set, _, _) = reduce_all(&model, progress).map_err(|e| {
         HandError::Option(format!(
             "--cutoffs: {} Hz: {e}",

@@ -583,7 +583,7 @@ fn step(
         }
         if it >= opts.max_iterations || !fnorm.is_finite() {
             return Err(MbsError::NoConvergence {
-                analysis: format!("time step at t = {t1} s"),
+                analysis: format!("time step at t = {} s", fmt_time(t1)),
                 iterations: it,
                 residual: fnorm,
                 tolerance: opts.tolerance,
@@ -628,7 +628,8 @@ fn step(
         let blocks = flex_blocks(sys, &r, bp, gp, 1.0);
         let (dy, ddxi) = solve_hybrid(&amat, &blocks, &by, &bxi, None).ok_or_else(|| {
             MbsError::Numerical(format!(
-                "singular iteration matrix at t = {t1} s (unrestrained massless body?)"
+                "singular iteration matrix at t = {} s (unrestrained massless body?)",
+                fmt_time(t1)
             ))
         })?;
         sys.apply_increment(&mut next, &dy[..nx], &ddxi, 1.0);
@@ -814,4 +815,29 @@ fn marker_acceleration(
         }
     }
     a
+}
+
+/// A time for messages: nine decimals without trailing zeros (t = 0.0003, not the
+/// accumulated 0.00030000000000000003 of repeated steps).
+fn fmt_time(t: f64) -> String {
+    let s = format!("{t:.9}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s.is_empty() || s == "-" {
+        "0".into()
+    } else {
+        s.to_string()
+    }
+}
+
+#[cfg(test)]
+mod fmt_tests {
+    #[test]
+    fn times_print_short() {
+        let t = (0..3).fold(0.0, |t, _| t + 1e-4);
+        assert_ne!(format!("{t}"), "0.0003");
+        assert_eq!(super::fmt_time(t), "0.0003");
+        assert_eq!(super::fmt_time(1.5), "1.5");
+        assert_eq!(super::fmt_time(100.0), "100");
+        assert_eq!(super::fmt_time(0.0), "0");
+    }
 }

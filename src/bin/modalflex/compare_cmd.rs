@@ -1,11 +1,11 @@
-//! `modalflex compare`: the rigid and the flexible hand model on the middle-finger impedance
-//! rig from one parameter file — the main job. A thin layer over
+//! `modalflex compare`: the rigid and the flexible hand model on a single-finger impedance
+//! rig (the middle finger's by default) from one parameter file — the main job. A thin layer over
 //! `modalflex::hand::compare`.
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use modalflex::hand::HandParams;
-use modalflex::hand::build::Variant;
+use modalflex::hand::build::{Rig, Variant};
 use modalflex::hand::compare::{
     CompareReport, default_cache, fit_variant, read_measured, run_variant, truncation_study,
     write_report,
@@ -34,7 +34,7 @@ pub struct CompareArgs {
     /// the finger paper's error, eqs. 22–23); needs --data.
     #[arg(long)]
     pub fit: bool,
-    /// Parameters to fit (comma-separated keys of the parameter file); default: the middle
+    /// Parameters to fit (comma-separated keys of the parameter file); default: the rig
     /// finger's joint torques, bushings and the coupling spring-damper.
     #[arg(long, value_delimiter = ',')]
     pub fit_params: Option<Vec<String>>,
@@ -58,11 +58,25 @@ pub struct CompareArgs {
     /// reference (the highest cutoff at the highest order) is at most E (relative, e.g. 0.01).
     #[arg(long, value_name = "E", allow_negative_numbers = true)]
     pub target_error: Option<f64>,
+    /// The impedance rig: `index`, `middle` (the hand paper's measured rig), `ring` or
+    /// `little` — the single-finger set-up built from that finger's parameters.
+    #[arg(long, value_name = "NAME", default_value = "middle")]
+    pub rig: String,
+    /// Print the rigs, one line each, and exit.
+    #[arg(long)]
+    pub list_rigs: bool,
 }
 
 /// Runs `modalflex compare`.
 pub fn run(a: CompareArgs) -> Result<()> {
     let t0 = Instant::now();
+    if a.list_rigs {
+        for r in Rig::ALL {
+            println!("{:<7} {}", r.name(), r.describe());
+        }
+        return Ok(());
+    }
+    let rig = Rig::parse(&a.rig).map_err(|e| anyhow::anyhow!("--rig: {e}"))?;
     let params = match &a.params {
         Some(f) => HandParams::from_file(f)?,
         None => HandParams::defaults(),
@@ -116,9 +130,9 @@ pub fn run(a: CompareArgs) -> Result<()> {
         let items = a
             .fit_params
             .clone()
-            .unwrap_or_else(modalflex::hand::compare::default_fit_params);
+            .unwrap_or_else(|| modalflex::hand::compare::default_fit_params(rig));
         for variant in [Variant::Rigid, Variant::Flexible] {
-            modalflex::hand::compare::check_fit_params(&params, variant, &items)?;
+            modalflex::hand::compare::check_fit_params(&params, rig, variant, &items)?;
         }
     }
     let measured = match &a.data {
@@ -134,7 +148,7 @@ pub fn run(a: CompareArgs) -> Result<()> {
     let cache = a.cache.clone().unwrap_or_else(|| default_cache(&a.output));
     let say = |s: &str| eprintln!("{s}");
     if let Some(c) = &a.cutoffs {
-        modalflex::hand::compare::check_study_cutoffs(&params, &cache, c, &orders, &say)?;
+        modalflex::hand::compare::check_study_cutoffs(&params, rig, &cache, c, &orders, &say)?;
     }
     say(&format!(
         "parameters: {} ({} keys)",
@@ -142,12 +156,14 @@ pub fn run(a: CompareArgs) -> Result<()> {
         params.len()
     ));
     let mut report = CompareReport::new(&params);
+    report.rig = rig;
     for variant in [Variant::Rigid, Variant::Flexible] {
         say(&format!(
-            "{} variant: building the middle-finger rig",
-            variant.name()
+            "{} variant: building the {}-finger rig",
+            variant.name(),
+            rig.name()
         ));
-        let run = run_variant(&params, variant, &cache, &say)?;
+        let run = run_variant(&params, rig, variant, &cache, &say)?;
         say(&format!(
             "  {} bodies, {} DOFs, statics residual {:.1e} ({} iterations), resonance {} Hz",
             run.bodies, run.dofs, run.statics_residual, run.statics_iterations, run.resonance_hz
@@ -163,6 +179,7 @@ pub fn run(a: CompareArgs) -> Result<()> {
             say(&format!("fitting the {} variant", variant.name()));
             let fit = fit_variant(
                 &params,
+                rig,
                 variant,
                 &cache,
                 m,
@@ -175,7 +192,7 @@ pub fn run(a: CompareArgs) -> Result<()> {
     }
     if let Some(c) = &a.cutoffs {
         say("truncation study of the flexible variant");
-        let study = truncation_study(&params, &cache, c, &orders, &say)?;
+        let study = truncation_study(&params, rig, &cache, c, &orders, &say)?;
         if let Some(t) = a.target_error {
             match modalflex::hand::compare::recommend(&study, t) {
                 Some(r) => println!(

@@ -124,7 +124,7 @@ pub fn run(a: FrfArgs) -> anyhow::Result<()> {
         let full = FullModel::new(k.as_ref(), m.as_ref(), mesh.nodes(), itfs)
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         eprintln!(
-            "full model: {} DOFs, {} frequencies (one sparse complex LU each)",
+            "full model: {} DOFs, {} frequencies (one sparse symmetric factorisation each)",
             full.n_dofs(),
             freqs.len()
         );
