@@ -3,7 +3,7 @@
 
 use modalflex::hand::HandParams;
 use modalflex::hand::build::{Rig, Variant};
-use modalflex::hand::compare::{Measured, fit_variant, read_measured, run_variant};
+use modalflex::hand::compare::{FitRequest, Measured, fit_variant, read_measured, run_variant};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -266,8 +266,10 @@ fn fitting_recovers_a_synthetic_target_rigid() {
         Variant::Rigid,
         &cache,
         &data,
-        Some(&keys),
-        400,
+        FitRequest {
+            keys: Some(&keys),
+            max_evals: 400,
+        },
         &|_| {},
     )
     .unwrap();
@@ -303,8 +305,10 @@ fn fitting_recovers_a_synthetic_target_flexible_by_rescaling_the_reductions() {
         Variant::Flexible,
         &cache,
         &data,
-        Some(&keys),
-        300,
+        FitRequest {
+            keys: Some(&keys),
+            max_evals: 300,
+        },
         &|_| {},
     )
     .unwrap();

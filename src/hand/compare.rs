@@ -876,6 +876,15 @@ pub struct FitOutcome {
     pub warnings: Vec<String>,
 }
 
+/// What a fit varies and how long it may run.
+#[derive(Clone, Copy, Debug)]
+pub struct FitRequest<'a> {
+    /// Keys to fit (`KEY` or `KEY=LO:HI`); `None`: [`default_fit_params`] of the rig.
+    pub keys: Option<&'a [String]>,
+    /// Maximum model evaluations of the fit.
+    pub max_evals: usize,
+}
+
 /// Fits one variant's parameters to measured data (bounded Nelder–Mead of the finger paper's
 /// procedure on eq. 23). The flexible variant reduces its wobbling masses once (or takes them
 /// from the cache) and rescales them for the tissue modulus and density in the loop.
@@ -885,11 +894,11 @@ pub fn fit_variant(
     variant: Variant,
     cache: &Path,
     measured: &Measured,
-    keys: Option<&[String]>,
-    max_evals: usize,
+    request: FitRequest<'_>,
     progress: &(dyn Fn(&str) + Sync),
 ) -> Result<FitOutcome, HandError> {
     let t0 = Instant::now();
+    let FitRequest { keys, max_evals } = request;
     let items = keys
         .map(|k| k.to_vec())
         .unwrap_or_else(|| default_fit_params(rig));

@@ -7,8 +7,8 @@ use clap::Args;
 use modalflex::hand::HandParams;
 use modalflex::hand::build::{Rig, Variant};
 use modalflex::hand::compare::{
-    CompareReport, default_cache, fit_variant, read_measured, run_variant, truncation_study,
-    write_report,
+    CompareReport, FitRequest, default_cache, fit_variant, read_measured, run_variant,
+    truncation_study, write_report,
 };
 use std::path::PathBuf;
 use std::time::Instant;
@@ -183,8 +183,10 @@ pub fn run(a: CompareArgs) -> Result<()> {
                 variant,
                 &cache,
                 m,
-                a.fit_params.as_deref(),
-                a.max_evals,
+                FitRequest {
+                    keys: a.fit_params.as_deref(),
+                    max_evals: a.max_evals,
+                },
                 &say,
             )?;
             report.add_fit(fit);
