@@ -8,7 +8,7 @@
 //! - `cb/reduce_*`: the whole reduction from assembled K, M (spiders, both of the above, the
 //!   refinement step, reduced matrices, shapes, orthonormal basis, mass properties).
 //!
-//! `cargo bench --bench cb` (all), `-- 1e4` (the small case only; the 1e5 case takes about
+//! `cargo bench --features bench --bench cb` (all), `-- 1e4` (the small case only; the 1e5 case takes about
 //! ten minutes per benchmark on 2 cores). The scipy Craig–Bampton comparison is
 //! `benches/compare/cb_scipy.py` (see benches/compare/README.md).
 

@@ -6,7 +6,7 @@
 //!   when only the material changes), and the whole assembly including the plan;
 //! - `eigen/*`: the complete solution below 1500 Hz, inertia proof included.
 //!
-//! Run with `cargo bench --bench fe_modal`; `-- assembly` or `-- eigen` selects a group.
+//! Run with `cargo bench --features bench --bench fe_modal`; `-- assembly` or `-- eigen` selects a group.
 //! The scipy/scikit-fem comparison on identical matrices is `benches/compare/run.sh`.
 
 use criterion::{Criterion, criterion_group, criterion_main};

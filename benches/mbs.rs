@@ -8,7 +8,7 @@
 //!   real-time factor is wall time / 0.01 s).
 //!
 //! The reductions are cached in `target/mbs-bench-cache` (the first run reduces, which takes
-//! minutes). Run with `cargo bench --bench mbs`; set `MBS_BENCH_E` (Pa) for another modulus.
+//! minutes). Run with `cargo bench --features bench --bench mbs`; set `MBS_BENCH_E` (Pa) for another modulus.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use modalflex::mbs::frf::{FrfOptions, Probe, frf};
