@@ -1,0 +1,364 @@
+//! Regression tests for bad or unusual multibody inputs: each model here made `modalflex run`
+//! panic, exit 0 with NaN, or return a wrong number before its fix. Every test runs a small
+//! model (a mass on a rail, a pendulum) through the library path of `modalflex run` and checks
+//! either the closed-form answer or the named error.
+
+use std::f64::consts::PI;
+use std::path::Path;
+
+use serde_json::Value;
+
+/// A 2 kg mass on a prismatic joint along world x, a spring-damper (800 N/m, 4 N·s/m) from a
+/// ground anchor: one DOF, ω = √(k/m) = 20 rad/s, ζ = c / (2√(km)) = 0.05.
+const RAIL: &str = r#"
+[model]
+name = "rail"
+
+[[bodies]]
+name = "m"
+type = "rigid"
+mass = 2.0
+inertia = [1e-3, 1e-3, 1e-3]
+position = [0.1, 0.0, 0.0]
+
+[[markers]]
+name = "rail"
+body = "ground"
+position = [0.1, 0.0, 0.0]
+rotation = { z_axis = [1.0, 0.0, 0.0] }
+
+[[markers]]
+name = "rail"
+body = "m"
+rotation = { z_axis = [1.0, 0.0, 0.0] }
+
+[[markers]]
+name = "anchor"
+body = "ground"
+
+[[joints]]
+name = "slide"
+type = "prismatic"
+i = "ground.rail"
+j = "m.rail"
+
+[[forces]]
+name = "k"
+type = "spring_damper"
+i = "ground.anchor"
+j = "m.cm"
+stiffness = 800.0
+damping = 4.0
+"#;
+
+/// Runs model text from a temporary folder; the summary or the error message.
+fn run(text: &str) -> (tempfile::TempDir, Result<Value, String>) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("model.toml");
+    std::fs::write(&path, text).unwrap();
+    let out = dir.path().join("out");
+    let r = modalflex::mbs::run::run_file(&path, &out).map_err(|e| e.to_string());
+    (dir, r)
+}
+
+fn run_err(text: &str) -> String {
+    match run(text).1 {
+        Ok(v) => panic!("accepted: {v}"),
+        Err(e) => e,
+    }
+}
+
+fn assert_names(err: &str, words: &[&str]) {
+    for w in words {
+        assert!(err.contains(w), "`{w}` not in: {err}");
+    }
+}
+
+fn f64s(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
+}
+
+/// A model with one independent DOF and `[modal]` panicked inside the QZ of the 2 × 2
+/// first-order pencil; the frequency, the damped frequency |s|/2π and ζ now equal the closed
+/// form.
+#[test]
+fn one_dof_modes_equal_the_closed_form() {
+    let (_d, r) = run(&format!("{RAIL}\n[modal]\n"));
+    let s = r.unwrap();
+    let m = &s["modes"];
+    let f0 = 20.0 / (2.0 * PI);
+    let f = f64s(&m["frequencies_hz"]);
+    assert_eq!(f.len(), 1);
+    assert!((f[0] - f0).abs() < 1e-12 * f0, "{f:?}");
+    let fd = f64s(&m["damped_frequencies_hz"]);
+    let z = f64s(&m["damping_ratios"]);
+    assert_eq!((fd.len(), z.len()), (1, 1));
+    assert!((fd[0] - f0).abs() < 1e-12 * f0, "{fd:?}");
+    assert!((z[0] - 0.05).abs() < 1e-12, "{z:?}");
+}
+
+/// The same DOF left by two redundant prismatic joints (the second one's five locked axes
+/// repeat the first's).
+#[test]
+fn one_dof_left_by_redundant_joints_has_its_closed_form_mode() {
+    let extra = r#"
+[[markers]]
+name = "rail2"
+body = "ground"
+position = [0.1, 0.0, 0.0]
+rotation = { z_axis = [1.0, 0.0, 0.0] }
+
+[[markers]]
+name = "rail2"
+body = "m"
+rotation = { z_axis = [1.0, 0.0, 0.0] }
+
+[[joints]]
+name = "slide2"
+type = "prismatic"
+i = "ground.rail2"
+j = "m.rail2"
+
+[modal]
+"#;
+    let (_d, r) = run(&format!("{RAIL}{extra}"));
+    let s = r.unwrap();
+    assert_eq!(s["redundant_constraints"].as_array().unwrap().len(), 5);
+    let f0 = 20.0 / (2.0 * PI);
+    let fd = f64s(&s["modes"]["damped_frequencies_hz"]);
+    assert_eq!(fd.len(), 1);
+    assert!((fd[0] - f0).abs() < 1e-12 * f0, "{fd:?}");
+}
+
+/// Two masses on rails coupled by a spring, each tied to ground by a spring-damper, and a
+/// massless slider between them on a damper (a first-order direction) and on a spring only
+/// (an algebraic one): the damped roots satisfy det(s²M + sC + K) = 0 to rounding, checked
+/// by the smallest singular value of the quadratic matrix in the independent coordinates.
+#[test]
+fn damped_roots_with_massless_directions_are_roots_of_the_quadratic_pencil() {
+    let text = r#"
+[model]
+name = "chain"
+
+[[bodies]]
+name = "a"
+mass = 1.0
+inertia = [1e-3, 1e-3, 1e-3]
+position = [0.1, 0.0, 0.0]
+
+[[bodies]]
+name = "b"
+mass = 0.5
+inertia = [1e-3, 1e-3, 1e-3]
+position = [0.2, 0.0, 0.0]
+
+[[bodies]]
+name = "d"
+type = "massless"
+position = [0.3, 0.0, 0.0]
+
+[[bodies]]
+name = "e"
+type = "massless"
+position = [0.4, 0.0, 0.0]
+
+[[markers]]
+name = "ra"
+body = "ground"
+position = [0.1, 0.0, 0.0]
+rotation = { z_axis = [1.0, 0.0, 0.0] }
+[[markers]]
+name = "rb"
+body = "ground"
+position = [0.2, 0.0, 0.0]
+rotation = { z_axis = [1.0, 0.0, 0.0] }
+[[markers]]
+name = "rd"
+body = "ground"
+position = [0.3, 0.0, 0.0]
+rotation = { z_axis = [1.0, 0.0, 0.0] }
+[[markers]]
+name = "re"
+body = "ground"
+position = [0.4, 0.0, 0.0]
+rotation = { z_axis = [1.0, 0.0, 0.0] }
+[[markers]]
+name = "r"
+body = "a"
+rotation = { z_axis = [1.0, 0.0, 0.0] }
+[[markers]]
+name = "r"
+body = "b"
+rotation = { z_axis = [1.0, 0.0, 0.0] }
+[[markers]]
+name = "r"
+body = "d"
+rotation = { z_axis = [1.0, 0.0, 0.0] }
+[[markers]]
+name = "r"
+body = "e"
+rotation = { z_axis = [1.0, 0.0, 0.0] }
+[[markers]]
+name = "anchor"
+body = "ground"
+position = [-0.1, 0.0, 0.0]
+[[markers]]
+name = "end"
+body = "ground"
+position = [0.6, 0.0, 0.0]
+
+[[joints]]
+name = "ja"
+type = "prismatic"
+i = "ground.ra"
+j = "a.r"
+[[joints]]
+name = "jb"
+type = "prismatic"
+i = "ground.rb"
+j = "b.r"
+[[joints]]
+name = "jd"
+type = "prismatic"
+i = "ground.rd"
+j = "d.r"
+[[joints]]
+name = "je"
+type = "prismatic"
+i = "ground.re"
+j = "e.r"
+
+[[forces]]
+name = "ka"
+type = "spring_damper"
+i = "ground.anchor"
+j = "a.cm"
+stiffness = 1.0e4
+damping = 2.0
+[[forces]]
+name = "kab"
+type = "spring_damper"
+i = "a.cm"
+j = "b.cm"
+stiffness = 5.0e3
+damping = 1.0
+[[forces]]
+name = "kbd"
+type = "spring_damper"
+i = "b.cm"
+j = "d.cm"
+stiffness = 2.0e3
+[[forces]]
+name = "cd"
+type = "spring_damper"
+i = "ground.end"
+j = "d.cm"
+damping = 30.0
+[[forces]]
+name = "kbe"
+type = "spring_damper"
+i = "b.cm"
+j = "e.cm"
+stiffness = 3.0e3
+[[forces]]
+name = "ke"
+type = "spring_damper"
+i = "ground.end"
+j = "e.cm"
+stiffness = 4.0e3
+"#;
+    let damped = check_damped_roots(text, Path::new("."));
+    // Two massive DOFs (two complex pairs) and one damped massless DOF (one real root).
+    let complex = damped.iter().filter(|d| d.eigenvalue.im > 0.0).count();
+    let real = damped.iter().filter(|d| d.eigenvalue.im == 0.0).count();
+    assert_eq!((complex, real), (2, 1), "{damped:?}");
+}
+
+/// Builds a model, linearises it at its equilibrium and checks that every damped root s is a
+/// root of det(s²M + sC + K): the smallest singular value of the quadratic matrix on the
+/// independent coordinates, relative to |s|²‖M‖ + |s|‖C‖ + ‖K‖, is at rounding level.
+fn check_damped_roots(text: &str, base: &Path) -> Vec<modalflex::mbs::modes::DampedMode> {
+    use modalflex::mbs::linearise::linearise;
+    use modalflex::mbs::model::{FileFlexSource, parse_model};
+    use modalflex::mbs::modes::modes;
+    use modalflex::mbs::statics::{StaticOptions, solve_statics};
+    let model = parse_model(text, Path::new("model.toml")).unwrap();
+    let sys = model.build(base, &mut FileFlexSource::default()).unwrap();
+    let eq = solve_statics(&sys, &StaticOptions::default()).unwrap();
+    let lin = linearise(&sys, &eq).unwrap();
+    let md = modes(&sys, &lin).unwrap();
+    let dm = lin.dense(&sys).unwrap();
+    let damped = md.damped.unwrap();
+    let norm = |a: &faer::Mat<f64>| a.norm_l2();
+    let (nk, nc, nm) = (norm(&dm.k), norm(&dm.c), norm(&dm.m));
+    for d in &damped {
+        let s = d.eigenvalue;
+        let q = faer::Mat::<faer::c64>::from_fn(dm.k.nrows(), dm.k.ncols(), |i, j| {
+            s * s * dm.m[(i, j)] + s * dm.c[(i, j)] + faer::c64::new(dm.k[(i, j)], 0.0)
+        });
+        let sv = q.singular_values().unwrap();
+        let smin = sv.iter().cloned().fold(f64::INFINITY, f64::min);
+        let eta = smin / (s.norm() * s.norm() * nm + s.norm() * nc + nk);
+        assert!(eta < 1e-13, "root {s:?}: backward error {eta:e}");
+    }
+    damped
+}
+
+/// A reduced tube (the shipped 4 mm Gmsh mesh, 1500 Hz) on a stiff bushing to ground: stiffness
+/// ~1e8 against unit modal masses, the pencil whose QZ was slow. Every damped root is a root
+/// of the quadratic pencil to rounding.
+#[test]
+fn damped_roots_of_a_reduced_tube_on_a_bushing_are_roots_of_the_pencil() {
+    let mesh = Path::new(env!("CARGO_MANIFEST_DIR")).join("meshes/gmsh-tube-o2-v41.msh");
+    let dir = tempfile::tempdir().unwrap();
+    let text = format!(
+        r#"
+[model]
+name = "tube-on-bushing"
+
+[[bodies]]
+name = "tube"
+type = "flexible"
+cache = "tube.mfb"
+
+[bodies.reduction]
+mesh = "{}"
+max_freq_hz = 1500.0
+keep_shapes = false
+
+[bodies.reduction.material]
+youngs_modulus = 1.0e6
+poisson_ratio = 0.45
+density = 1050.0
+
+[[bodies.reduction.interfaces]]
+name = "bone"
+set = "bore"
+spider = "rigid"
+
+[bodies.reduction.damping]
+model = "constant_ratio"
+ratio = 0.05
+
+[[markers]]
+name = "anchor"
+body = "ground"
+position = [0.0, 0.0, 0.0125]
+
+[[forces]]
+name = "mount"
+type = "bushing"
+i = "ground.anchor"
+j = "tube.bone"
+stiffness = [1.0e5, 1.0e5, 1.0e5, 50.0, 50.0, 50.0]
+damping = [5.0, 5.0, 5.0, 0.01, 0.01, 0.01]
+"#,
+        mesh.display()
+    );
+    let damped = check_damped_roots(&text, dir.path());
+    assert!(damped.len() > 20, "{}", damped.len());
+}
