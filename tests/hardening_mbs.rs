@@ -362,3 +362,131 @@ damping = [5.0, 5.0, 5.0, 0.01, 0.01, 0.01]
     let damped = check_damped_roots(&text, dir.path());
     assert!(damped.len() > 20, "{}", damped.len());
 }
+
+/// `RAIL` with one text replaced (the replaced text must be there).
+fn rail_with(from: &str, to: &str) -> String {
+    assert!(RAIL.contains(from), "{from}");
+    RAIL.replacen(from, to, 1)
+}
+
+/// Non-finite gravity, a non-finite position and a load whose forces overflow made statics
+/// panic ("line search evaluated at least once"); the first two are refused when the model is
+/// built, naming the key, the third is a numerical error of statics.
+#[test]
+fn non_finite_inputs_are_named_before_statics() {
+    let statics = "\n[statics]\n";
+    let e = run_err(&format!(
+        "{}{statics}",
+        rail_with(
+            "name = \"rail\"\n",
+            "name = \"rail\"\ngravity = [nan, 0.0, 0.0]\n"
+        )
+    ));
+    assert_names(&e, &["gravity", "finite"]);
+    let e = run_err(&format!(
+        "{}{statics}",
+        rail_with(
+            "position = [0.1, 0.0, 0.0]\n\n[[markers]]",
+            "position = [nan, 0.0, 0.0]\n\n[[markers]]"
+        )
+    ));
+    assert_names(&e, &["body `m`", "position", "finite"]);
+    let e = run_err(&format!(
+        "{}{statics}",
+        rail_with(
+            "name = \"anchor\"\nbody = \"ground\"\n",
+            "name = \"anchor\"\nbody = \"ground\"\nposition = [inf, 0.0, 0.0]\n"
+        )
+    ));
+    assert_names(&e, &["marker `ground.anchor`", "position", "finite"]);
+    let e = run_err(&format!(
+        "{RAIL}{statics}\n[[forces]]\nname = \"push\"\ntype = \"force\"\nmarker = \"m.cm\"\n\
+         direction = [1.0, 0.0, 0.0]\nsignal = {{ type = \"constant\", value = 1e308 }}\n"
+    ));
+    assert_names(&e, &["statics", "not finite", "overflows"]);
+}
+
+/// An `[frf]` input on a ground marker exited 0 with NaN in every row; it is refused by name.
+#[test]
+fn frf_on_a_ground_marker_is_refused() {
+    let frf = "\n[frf]\ninput = { marker = \"ground.anchor\", direction = [1.0, 0.0, 0.0] }\n\
+               quantity = \"receptance\"\nfreq_hz = { start = 1.0, stop = 3.0, step = 1.0 }\n";
+    let (dir, r) = run(&format!("{RAIL}{frf}"));
+    let e = r.unwrap_err();
+    assert_names(&e, &["frf.input", "ground.anchor", "ground"]);
+    assert!(!dir.path().join("out/frf.csv").exists());
+    // The same request on the mass is fine and finite (the closed form at 1 Hz: 1/(k − ω²m + iωc)).
+    let (_d, r) = run(&format!("{RAIL}{}", frf.replace("ground.anchor", "m.cm")));
+    r.unwrap();
+}
+
+/// Rotations that are not "one of" the documented forms, a repeated free axis, a contact of a
+/// body with itself and a non-positive statics tolerance: each a named error before any
+/// analysis. (The four rotation forms were already refused by `RotationSpec::matrix`; a
+/// non-finite `euler` was not.)
+#[test]
+fn bad_rotations_axes_contacts_and_tolerances_are_named() {
+    let anchor = "name = \"anchor\"\nbody = \"ground\"\n";
+    let with_rot = |rot: &str| rail_with(anchor, &format!("{anchor}rotation = {rot}\n"));
+    for (rot, words) in [
+        (
+            "{ z_axis = [0.0, 0.0, 0.0] }",
+            &["ground.anchor", "z_axis"][..],
+        ),
+        (
+            "{ axis = [0.0, 0.0, 0.0], angle = 0.5 }",
+            &["ground.anchor", "axis"],
+        ),
+        (
+            "{ z_axis = [0.0, 0.0, 1.0], x_axis = [0.0, 0.0, 2.0] }",
+            &["ground.anchor", "parallel"],
+        ),
+        (
+            "{ z_axis = [0.0, 0.0, 1.0], euler = [0.0, 0.0, 0.0] }",
+            &["ground.anchor", "one of"],
+        ),
+        (
+            "{ euler = [nan, 0.0, 0.0] }",
+            &["ground.anchor", "euler", "finite"],
+        ),
+    ] {
+        assert_names(&run_err(&with_rot(rot)), words);
+    }
+    let generic = r#"
+[[markers]]
+name = "g"
+body = "ground"
+position = [0.1, 0.0, 0.0]
+[[markers]]
+name = "g"
+body = "m"
+[[joints]]
+name = "gen"
+type = "generic"
+i = "ground.g"
+j = "m.g"
+free = ["z", "z", "x", "rx", "ry", "rz"]
+"#;
+    assert_names(
+        &run_err(&format!("{RAIL}{generic}")),
+        &["joint `gen`", "`z`", "twice"],
+    );
+    let contact = r#"
+[[contacts]]
+name = "touch"
+handle = "m.rail"
+handle_radius = 0.02
+other = "m.cm"
+shape = "sphere"
+radius = 0.01
+stiffness = 1e5
+"#;
+    assert_names(
+        &run_err(&format!("{RAIL}{contact}")),
+        &["contact `touch`", "same body"],
+    );
+    for tol in ["-1.0", "0.0", "nan"] {
+        let e = run_err(&format!("{RAIL}\n[statics]\ntolerance = {tol}\n"));
+        assert_names(&e, &["[statics] tolerance", "positive"]);
+    }
+}

@@ -111,6 +111,21 @@ impl RotationSpec {
         if self.x_axis.is_some() && self.z_axis.is_none() {
             return Err(invalid(item, "`x_axis` needs `z_axis`"));
         }
+        for (key, v) in [
+            ("axis", self.axis),
+            ("euler", self.euler),
+            ("z_axis", self.z_axis),
+            ("x_axis", self.x_axis),
+        ] {
+            if let Some(v) = v
+                && !v.iter().all(|x| x.is_finite())
+            {
+                return Err(invalid(
+                    item,
+                    format!("rotation `{key}` must be finite, got {v:?}"),
+                ));
+            }
+        }
         if let Some(e) = self.euler {
             return Ok(super::kinematics::from_bryant(&Vector3::from(e)));
         }
@@ -442,6 +457,19 @@ pub struct StaticsSpec {
     pub max_iterations: usize,
 }
 
+impl StaticsSpec {
+    /// Checks the settings before any work: a positive, finite tolerance.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
+            return Err(invalid(
+                "[statics] tolerance",
+                format!("must be a positive number (N, N*m), got {}", self.tolerance),
+            ));
+        }
+        Ok(())
+    }
+}
+
 fn default_tol() -> f64 {
     1e-10
 }
@@ -747,7 +775,16 @@ impl ModelFile {
     pub fn build(&self, base_dir: &Path, flex: &mut dyn FlexSource) -> Result<System> {
         let mut b = SystemBuilder::new();
         if let Some(g) = self.model.gravity {
+            if !g.iter().all(|x| x.is_finite()) {
+                return Err(invalid(
+                    "[model] gravity",
+                    format!("must be finite (m/s^2), got {g:?}"),
+                ));
+            }
             b.set_gravity(Vector3::from(g));
+        }
+        if let Some(s) = &self.statics {
+            s.validate()?;
         }
         for bs in &self.bodies {
             let item = format!("body `{}`", bs.name);
@@ -756,6 +793,12 @@ impl ModelFile {
                 None => Matrix3::identity(),
             };
             let pos = Vector3::from(bs.position.unwrap_or([0.0; 3]));
+            if !pos.iter().all(|x| x.is_finite()) {
+                return Err(invalid(
+                    &item,
+                    format!("`position` must be finite (m), got {:?}", pos.as_slice()),
+                ));
+            }
             let placement =
                 Isometry3::from_parts(Translation3::from(pos), UnitQuaternion::from_matrix(&rot));
             let kind = match bs.kind.as_str() {
@@ -870,6 +913,12 @@ impl ModelFile {
                 None => Matrix3::identity(),
             };
             let p = Vector3::from(ms.position);
+            if !p.iter().all(|x| x.is_finite()) {
+                return Err(invalid(
+                    &item,
+                    format!("`position` must be finite (m), got {:?}", ms.position),
+                ));
+            }
             match ms.frame.as_deref().unwrap_or("body") {
                 "body" => b.add_marker(&ms.body, &ms.name, p, rot)?,
                 "world" => b.add_marker_world(&ms.body, &ms.name, p, rot)?,
@@ -895,6 +944,12 @@ impl ModelFile {
                     let ax = Axis::from_name(a).ok_or_else(|| {
                         invalid(&item, format!("unknown axis `{a}` (x, y, z, rx, ry, rz)"))
                     })?;
+                    if !locked[ax.index()] {
+                        return Err(invalid(
+                            &item,
+                            format!("axis `{a}` is listed twice in `free`"),
+                        ));
+                    }
                     locked[ax.index()] = false;
                 }
                 Joint::generic(&js.name, i, j, locked)

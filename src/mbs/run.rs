@@ -32,8 +32,23 @@ fn probe(sys: &System, p: &ProbeSpec, what: &str) -> Result<Probe> {
             "`direction` must be non-zero",
         ));
     }
+    let marker = sys.marker_in(&p.marker, &format!(" in frf.{what}"))?;
+    if matches!(
+        sys.bodies[sys.markers[marker.0].body].kind,
+        super::bodies::BodyKind::Ground
+    ) {
+        // A force on ground moves nothing, and ground's response is identically zero: every
+        // quantity would be 0, ∞ or NaN.
+        return Err(invalid(
+            format!("frf.{what}"),
+            format!(
+                "marker `{}` is on ground, which does not move; choose a marker on a moving body",
+                p.marker
+            ),
+        ));
+    }
     Ok(Probe {
-        marker: sys.marker_in(&p.marker, &format!(" in frf.{what}"))?,
+        marker,
         direction: d,
         rotational: p.rotational,
     })
@@ -331,6 +346,21 @@ pub fn run_model(
         };
         timings.insert("frf".into(), json!(t.elapsed().as_secs_f64()));
         let vals = r.quantity(*q);
+        // Never write NaN or ∞ rows: a singular response (e.g. an impedance at a point that
+        // cannot move) is an error naming the first frequency where it happens.
+        if let Some((f, v)) = r
+            .freqs_hz
+            .iter()
+            .zip(&vals)
+            .find(|(_, v)| !(v.re.is_finite() && v.im.is_finite()))
+        {
+            return Err(MbsError::Numerical(format!(
+                "frf: the {} at {f} Hz is not finite ({} + {}i); nothing written",
+                q.name(),
+                v.re,
+                v.im
+            )));
+        }
         let csv = out_dir.join("frf.csv");
         crate::io::write_atomic(&csv, |w| {
             writeln!(w, "freq_hz,re,im")?;

@@ -111,6 +111,12 @@ pub fn solve_statics_from(
         *v = nalgebra::Vector3::zeros();
     }
     st.xi_dot.iter_mut().for_each(|v| *v = 0.0);
+    if !(opts.tolerance.is_finite() && opts.tolerance > 0.0) {
+        return Err(MbsError::InvalidInput(format!(
+            "statics.tolerance must be a positive number (N, N·m), got {}",
+            opts.tolerance
+        )));
+    }
     let (nx, m) = (sys.n_x, sys.n_constraints());
     let mut lambda = vec![0.0; m];
     let mut it = 0;
@@ -118,6 +124,11 @@ pub fn solve_statics_from(
         let (rx, rxi, g, k) = residual(sys, &st, &lambda, true);
         let fnorm = force_norm(sys, &rx, &rxi);
         let gmax = g.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        // A NaN or infinite residual (non-finite placement, gravity or load, or a load so large
+        // that the forces overflow) can only get worse under Newton: name it.
+        if !(fnorm.is_finite() && gmax.is_finite()) {
+            return Err(non_finite(sys, &rx, it));
+        }
         let k = k.expect("tangent requested");
         let scale = (0..nx).map(|i| k[(i, i)].abs()).fold(1e-300, f64::max);
         // Hybrid system on y = [x; λ].
@@ -194,11 +205,27 @@ pub fn solve_statics_from(
             }
             alpha *= 0.5;
         }
-        let (_, s2, l2) = best.expect("line search evaluated at least once");
+        let Some((_, s2, l2)) = best else {
+            return Err(MbsError::Numerical(format!(
+                "statics: every trial state of the line search at iteration {it} has a non-finite residual (from a residual norm {fnorm:e}): loads or stiffnesses too large for f64?"
+            )));
+        };
         st = s2;
         lambda = l2;
         it += 1;
     }
+}
+
+/// The error for a non-finite residual, naming the first coordinate where it is not finite.
+fn non_finite(sys: &System, rx: &[f64], it: usize) -> MbsError {
+    let at = rx
+        .iter()
+        .position(|v| !v.is_finite())
+        .map(|i| format!(" (first at {})", sys.describe_coordinate(i)))
+        .unwrap_or_else(|| " (its norm overflows f64)".into());
+    MbsError::Numerical(format!(
+        "statics: the residual is not finite at iteration {it}{at}; check gravity, placements and load values"
+    ))
 }
 
 /// Names the free motion along which the reduced tangent is singular.

@@ -128,6 +128,14 @@ impl SystemBuilder {
             });
         }
         let item = format!("body `{}`", body.name);
+        let t = body.placement.translation.vector;
+        let q = body.placement.rotation.coords;
+        if !(t.iter().all(|x| x.is_finite()) && q.iter().all(|x| x.is_finite())) {
+            return Err(invalid(
+                item,
+                "the placement (position, rotation) is not finite",
+            ));
+        }
         match &body.kind {
             BodyKind::Ground => return Err(invalid(item, "there is only one ground")),
             BodyKind::Rigid(mp) => mp.validate(&item)?,
@@ -194,6 +202,12 @@ impl SystemBuilder {
                 what: "marker",
                 name: full,
             });
+        }
+        if !position.iter().all(|x| x.is_finite()) {
+            return Err(invalid(
+                format!("marker `{full}`"),
+                "the position is not finite",
+            ));
         }
         if !is_rotation(&rotation) {
             return Err(invalid(
@@ -279,6 +293,12 @@ impl SystemBuilder {
     /// Adds a contact.
     pub fn add_contact(&mut self, c: Contact) -> Result<()> {
         c.validate()?;
+        if self.markers[c.handle.0].body == self.markers[c.other.0].body {
+            return Err(invalid(
+                format!("contact `{}`", c.name),
+                "the handle and the other marker are on the same body (a body cannot touch itself)",
+            ));
+        }
         if self.contacts.iter().any(|g| g.name == c.name) {
             return Err(MbsError::DuplicateName {
                 what: "contact",
@@ -292,6 +312,12 @@ impl SystemBuilder {
     /// Lays out the coordinates, resolves neutral positions at assembly, checks that every
     /// joint is assembled and finds redundant constraint equations (reported, then dropped).
     pub fn build(self) -> Result<System> {
+        if !self.gravity.iter().all(|x| x.is_finite()) {
+            return Err(invalid(
+                "gravity",
+                format!("must be finite (m/s^2), got {:?}", self.gravity.as_slice()),
+            ));
+        }
         let mut body_off = vec![None; self.bodies.len()];
         let mut n = 0;
         for (b, body) in self.bodies.iter().enumerate() {
