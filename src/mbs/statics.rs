@@ -120,6 +120,7 @@ pub fn solve_statics_from(
     let (nx, m) = (sys.n_x, sys.n_constraints());
     let mut lambda = vec![0.0; m];
     let mut it = 0;
+    let mut estimated = false;
     loop {
         let (rx, rxi, g, k) = residual(sys, &st, &lambda, true);
         let fnorm = force_norm(sys, &rx, &rxi);
@@ -162,6 +163,18 @@ pub fn solve_statics_from(
             });
         }
         let Some((dy, dxi)) = solve_hybrid(&a, &blocks, &by, &bxi, None) else {
+            // With λ = 0 the tangent lacks the geometric stiffness of the constraint forces,
+            // which is all that restrains e.g. a pendulum hanging under gravity. Before naming
+            // a free motion, estimate the multipliers once from the forces (least squares of
+            // Gᵀλ = Q on the body rows) and try again with that tangent — the one the
+            // linearisation uses at the equilibrium.
+            if !estimated && m > 0 {
+                estimated = true;
+                if let Some(l0) = multiplier_estimate(sys, &rx, &gm) {
+                    lambda = l0;
+                    continue;
+                }
+            }
             return Err(diagnose_singular(sys, &st, &k, &gm));
         };
         // Converged (checked after the solve, so that a singular tangent is reported even at
@@ -214,6 +227,35 @@ pub fn solve_statics_from(
         lambda = l2;
         it += 1;
     }
+}
+
+/// Least-squares multipliers λ of Gᵀλ = Q on the rows that are not interface coordinates
+/// (those are balanced by the elastic modes, not by constraints), from the force residual
+/// `rx` = −(Q − Gᵀλ) at λ = 0: λ = (G_r G_rᵀ)⁺ G_r Q_r, the pseudo-inverse cut at 1e-12 of the
+/// largest eigenvalue. `None` if G_r is zero.
+fn multiplier_estimate(sys: &System, rx: &[f64], gm: &Mat<f64>) -> Option<Vec<f64>> {
+    let rows: Vec<usize> = (0..sys.n_x).filter(|&i| !is_w_row(sys, i)).collect();
+    let m = gm.nrows();
+    let gr = Mat::from_fn(m, rows.len(), |i, j| gm[(i, rows[j])]);
+    let q = Mat::from_fn(rows.len(), 1, |i, _| -rx[rows[i]]);
+    let a = &gr * gr.transpose();
+    let b = &gr * &q;
+    let evd = a.self_adjoint_eigen(faer::Side::Lower).ok()?;
+    let (s, u) = (evd.S().column_vector(), evd.U());
+    let smax = (0..m).map(|i| s[i]).fold(0.0, f64::max);
+    if !(smax > 0.0) {
+        return None;
+    }
+    let mut lam = vec![0.0; m];
+    for k in 0..m {
+        if s[k] > 1e-12 * smax {
+            let c: f64 = (0..m).map(|i| u[(i, k)] * b[(i, 0)]).sum::<f64>() / s[k];
+            for (i, l) in lam.iter_mut().enumerate() {
+                *l += c * u[(i, k)];
+            }
+        }
+    }
+    lam.iter().all(|v| v.is_finite()).then_some(lam)
 }
 
 /// The error for a non-finite residual, naming the first coordinate where it is not finite.
