@@ -490,3 +490,114 @@ stiffness = 1e5
         assert_names(&e, &["[statics] tolerance", "positive"]);
     }
 }
+
+/// A compound pendulum hanging at rest: a 0.3 kg bone, centre of mass 0.12 m below a
+/// revolute pivot about world y, gravity along −z. Only gravity restrains it, through the
+/// constraint force at the pivot; statics refused it as "unrestrained" (its first Newton
+/// tangent had no multipliers). It now settles, and the modal frequency equals
+/// √(m g d / I_pivot) / 2π.
+#[test]
+fn a_pendulum_restrained_by_gravity_alone_settles_and_has_its_frequency() {
+    let (m, d, g, iyy): (f64, f64, f64, f64) = (0.3, 0.12, 9.81, 4.0e-4);
+    let text = format!(
+        r#"
+[model]
+name = "hanging"
+gravity = [0.0, 0.0, -{g}]
+
+[[bodies]]
+name = "bone"
+mass = {m}
+com = [0.0, 0.0, -{d}]
+inertia = [4.0e-4, {iyy}, 1.0e-5]
+
+[[markers]]
+name = "pivot"
+body = "ground"
+rotation = {{ z_axis = [0.0, 1.0, 0.0] }}
+
+[[markers]]
+name = "pivot"
+body = "bone"
+rotation = {{ z_axis = [0.0, 1.0, 0.0] }}
+
+[[joints]]
+name = "hinge"
+type = "revolute"
+i = "ground.pivot"
+j = "bone.pivot"
+
+[statics]
+
+[modal]
+"#
+    );
+    let (_d, r) = run(&text);
+    let s = r.unwrap();
+    assert!(s["statics"]["residual"].as_f64().unwrap() < 1e-10);
+    let f = f64s(&s["modes"]["frequencies_hz"]);
+    let f0 = (m * g * d / (iyy + m * d * d)).sqrt() / (2.0 * PI);
+    assert_eq!(f.len(), 1);
+    assert!((f[0] - f0).abs() < 1e-9 * f0, "{f:?} vs {f0}");
+}
+
+/// A free-free reduced tube: its `frf` at 0 Hz returned a finite wrong value and at 1e-4 Hz
+/// the wrong sign, because the stored rigid eigenvalues (round-off, 1e-8 … 1e-6 rad²/s²)
+/// were used as they are. The rigid modes are now exactly rigid: at low frequency the
+/// driving-point receptance along x at the bone interface (on the tube axis, at mid-length:
+/// the centre of mass) equals the rigid-body value −1/(ω² m) to 1e-6; 0 Hz is refused by
+/// name.
+#[test]
+fn free_free_body_receptance_at_low_frequency_is_the_rigid_body_one() {
+    use modalflex::fe::Material;
+    use modalflex::mesh::ElementOrder;
+    use modalflex::mesh::generate::{TubeSpec, tube};
+    use modalflex::modal::build::{ReduceOptions, reduce_mesh};
+    use modalflex::modal::damping::Damping;
+    use modalflex::modal::frf::reduced_receptance;
+    use modalflex::modal::interface::InterfaceSpec;
+    let mesh = tube(&TubeSpec {
+        outer_diameter: 0.018,
+        inner_diameter: 0.008,
+        length: 0.025,
+        size: 0.008,
+        order: ElementOrder::Tet10,
+    })
+    .unwrap();
+    let itf: InterfaceSpec = serde_json::from_str(r#"{"name": "bone", "set": "bore"}"#).unwrap();
+    let opts = ReduceOptions {
+        max_freq_hz: 3000.0,
+        keep_shapes: false,
+        invariants: false,
+        ..Default::default()
+    };
+    let body = reduce_mesh(
+        &mesh,
+        &Material::new(1e6, 0.45, 1050.0).unwrap(),
+        &[],
+        &[itf],
+        &opts,
+    )
+    .unwrap();
+    assert_eq!(body.n_rigid(), 6);
+    let m = body.mass_kg();
+    let damping = Damping::LossFactor { eta: 0.0 };
+    // At these frequencies the elastic static compliance (~5e-6 m/N) is below 1e-9 of the
+    // rigid term; with the stored round-off eigenvalues 1e-4 Hz had the wrong sign.
+    let h = |f: f64| reduced_receptance(&body, &[], &[0], &[f], &damping).unwrap()[0][(0, 0)];
+    for f in [1e-4, 1e-3, 1e-2] {
+        let w = 2.0 * PI * f;
+        let rigid = -1.0 / (w * w * m);
+        let v = h(f);
+        assert!(v.im.abs() < 1e-12 * rigid.abs(), "{f} Hz: {v:?}");
+        assert!(
+            ((v.re - rigid) / rigid).abs() < 1e-6,
+            "{f} Hz: {} vs {rigid}",
+            v.re
+        );
+    }
+    match reduced_receptance(&body, &[], &[0], &[0.0], &damping) {
+        Err(e) => assert!(e.to_string().contains("0 Hz") && e.to_string().contains("free")),
+        Ok(v) => panic!("0 Hz accepted: {:?}", v[0][(0, 0)]),
+    }
+}

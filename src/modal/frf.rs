@@ -154,11 +154,30 @@ pub fn reduced_receptance(
             })
             .collect()
     };
+    if let Some(f) = freqs_hz.iter().find(|f| !(f.is_finite() && **f >= 0.0)) {
+        return Err(FrfError::Invalid(format!(
+            "frequency {f} Hz: frequencies must be finite and >= 0"
+        )));
+    }
     if fixed.is_empty() {
+        let nrig = body.n_rigid();
+        if nrig > 0
+            && let Some(f) = freqs_hz.iter().find(|&&f| f == 0.0)
+        {
+            return Err(FrfError::Invalid(format!(
+                "frequency {f} Hz: the body is free ({nrig} rigid modes, no interface held), so its static receptance is unbounded; hold an interface or start above 0 Hz"
+            )));
+        }
         let x = body.orthonormal_basis();
         let xs = Mat::<f64>::from_fn(dofs.len(), x.ncols(), |i, k| x[(dofs[i], k)]);
-        let coef = damping.coefficients(body.orthonormal_eigenvalues(), body.n_rigid());
-        return Ok(diagonal(body.orthonormal_eigenvalues(), &coef, &xs));
+        // The rigid modes are exactly rigid: their stored eigenvalues are the round-off of the
+        // reduced eigen solution (1e-8 … 1e-6 rad²/s² seen), which at low frequency is not
+        // small against ω² and turned the rigid-body term −1/(ω² m) into a wrong finite value
+        // (and the wrong sign below ~1e-4 Hz).
+        let mut lambda = body.orthonormal_eigenvalues().to_vec();
+        lambda[..nrig].iter_mut().for_each(|l| *l = 0.0);
+        let coef = damping.coefficients(&lambda, nrig);
+        return Ok(diagonal(&lambda, &coef, &xs));
     }
     let nr = body.n_coordinates();
     let free: Vec<usize> = (0..nr)
