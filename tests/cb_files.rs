@@ -140,7 +140,8 @@ fn damaged_files_are_named_errors() {
     let text = String::from_utf8_lossy(&bytes[16..]).to_string();
     let hlen = u64::from_le_bytes(bytes[8..16].try_into().unwrap()) as usize;
     let header = String::from_utf8(bytes[16..16 + hlen].to_vec()).unwrap();
-    let newer = header.replacen("\"format_version\":1", "\"format_version\":7", 1);
+    let current = format!("\"format_version\":{}", mfb::FORMAT_VERSION);
+    let newer = header.replacen(&current, "\"format_version\":7", 1);
     assert_ne!(newer, header);
     let mut fut = bytes[..8].to_vec();
     fut.extend((newer.len() as u64).to_le_bytes());
@@ -152,15 +153,32 @@ fn damaged_files_are_named_errors() {
             e,
             MfbError::FutureVersion {
                 found: 7,
-                supported: 1,
+                supported: mfb::FORMAT_VERSION,
                 ..
             }
         ),
         "{e}"
     );
     let _ = text;
-    // Counts that do not add up.
-    let wrong = header.replacen("\"rigid_modes\":6", "\"rigid_modes\":5", 1);
+    // An edited header no longer matches its checksum.
+    let edited = header.replacen("\"rigid_modes\":6", "\"rigid_modes\":5", 1);
+    let mut w = bytes[..8].to_vec();
+    w.extend((edited.len() as u64).to_le_bytes());
+    w.extend(edited.as_bytes());
+    w.extend(&bytes[16 + hlen..]);
+    assert!(matches!(
+        mfb::from_bytes(&w, "b.mfb", &opts),
+        Err(MfbError::BadHeader { .. })
+    ));
+    // Counts that do not add up (in a version 1 header, which has no checksum).
+    let v1 = header
+        .replacen(&current, "\"format_version\":1", 1)
+        .split(",\"header_sha256\":")
+        .next()
+        .unwrap()
+        .to_string()
+        + "}";
+    let wrong = v1.replacen("\"rigid_modes\":6", "\"rigid_modes\":5", 1);
     let mut w = bytes[..8].to_vec();
     w.extend((wrong.len() as u64).to_le_bytes());
     w.extend(wrong.as_bytes());

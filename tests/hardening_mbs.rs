@@ -549,36 +549,9 @@ j = "bone.pivot"
 /// name.
 #[test]
 fn free_free_body_receptance_at_low_frequency_is_the_rigid_body_one() {
-    use modalflex::fe::Material;
-    use modalflex::mesh::ElementOrder;
-    use modalflex::mesh::generate::{TubeSpec, tube};
-    use modalflex::modal::build::{ReduceOptions, reduce_mesh};
     use modalflex::modal::damping::Damping;
     use modalflex::modal::frf::reduced_receptance;
-    use modalflex::modal::interface::InterfaceSpec;
-    let mesh = tube(&TubeSpec {
-        outer_diameter: 0.018,
-        inner_diameter: 0.008,
-        length: 0.025,
-        size: 0.008,
-        order: ElementOrder::Tet10,
-    })
-    .unwrap();
-    let itf: InterfaceSpec = serde_json::from_str(r#"{"name": "bone", "set": "bore"}"#).unwrap();
-    let opts = ReduceOptions {
-        max_freq_hz: 3000.0,
-        keep_shapes: false,
-        invariants: false,
-        ..Default::default()
-    };
-    let body = reduce_mesh(
-        &mesh,
-        &Material::new(1e6, 0.45, 1050.0).unwrap(),
-        &[],
-        &[itf],
-        &opts,
-    )
-    .unwrap();
+    let body = small_body(false);
     assert_eq!(body.n_rigid(), 6);
     let m = body.mass_kg();
     let damping = Damping::LossFactor { eta: 0.0 };
@@ -599,5 +572,180 @@ fn free_free_body_receptance_at_low_frequency_is_the_rigid_body_one() {
     match reduced_receptance(&body, &[], &[0], &[0.0], &damping) {
         Err(e) => assert!(e.to_string().contains("0 Hz") && e.to_string().contains("free")),
         Ok(v) => panic!("0 Hz accepted: {:?}", v[0][(0, 0)]),
+    }
+}
+
+/// A small free-free reduced tube (8 mm Tet10, 3 kHz) with interfaces `bone` (bore) and
+/// `end` (a patch of the outer surface at x ≥ 8 mm), with or without the mode shapes.
+fn small_body(shapes: bool) -> modalflex::modal::ReducedBody {
+    use modalflex::fe::Material;
+    use modalflex::mesh::ElementOrder;
+    use modalflex::mesh::generate::{TubeSpec, tube};
+    use modalflex::modal::build::{ReduceOptions, reduce_mesh};
+    use modalflex::modal::interface::InterfaceSpec;
+    let mesh = tube(&TubeSpec {
+        outer_diameter: 0.018,
+        inner_diameter: 0.008,
+        length: 0.025,
+        size: 0.008,
+        order: ElementOrder::Tet10,
+    })
+    .unwrap();
+    let itf = |t: &str| -> InterfaceSpec { serde_json::from_str(t).unwrap() };
+    let opts = ReduceOptions {
+        max_freq_hz: 3000.0,
+        keep_shapes: shapes,
+        invariants: false,
+        ..Default::default()
+    };
+    let itfs = [
+        itf(r#"{"name": "bone", "set": "bore"}"#),
+        itf(r#"{"name": "end", "set": "pad"}"#),
+    ];
+    let patches = [(
+        "pad".to_string(),
+        "box:0.008,0.01,-0.01,0.01,0,0.025".to_string(),
+    )];
+    let mat = Material::new(1e6, 0.45, 1050.0).unwrap();
+    reduce_mesh(&mesh, &mat, &patches, &itfs, &opts).unwrap()
+}
+
+/// The header JSON and the data section of `.mfb` bytes.
+fn mfb_parts(bytes: &[u8]) -> (String, Vec<u8>) {
+    let hlen = u64::from_le_bytes(bytes[8..16].try_into().unwrap()) as usize;
+    (
+        String::from_utf8(bytes[16..16 + hlen].to_vec()).unwrap(),
+        bytes[16 + hlen..].to_vec(),
+    )
+}
+
+/// `.mfb` bytes from a header and a data section.
+fn mfb_join(header: &str, data: &[u8]) -> Vec<u8> {
+    let mut out = modalflex::modal::mfb::MAGIC.to_vec();
+    out.extend((header.len() as u64).to_le_bytes());
+    out.extend(header.as_bytes());
+    out.extend(data);
+    out
+}
+
+/// The header as a version 1 file has it: `format_version` 1, no checksum.
+fn as_version_1(header: &str) -> String {
+    let v = format!(
+        "\"format_version\":{}",
+        modalflex::modal::mfb::FORMAT_VERSION
+    );
+    assert!(header.contains(&v));
+    let h = header.replacen(&v, "\"format_version\":1", 1);
+    let cut = h.rfind(",\"header_sha256\":").expect("a sealed header");
+    format!("{}}}", &h[..cut])
+}
+
+/// Truncated `.mfb` files were accepted when the shapes (the last array) were not read — by
+/// `inspect` (the header only), `frf` and `run` (without shapes): a file cut to half its
+/// length or missing its last 8 bytes read fine. Every array of the index is now checked
+/// against the file's length.
+#[test]
+fn truncated_mfb_files_are_refused_without_reading_the_shapes() {
+    use modalflex::modal::mfb::{self, MfbError, ReadOptions};
+    let body = small_body(true);
+    let dir = tempfile::tempdir().unwrap();
+    let whole = dir.path().join("whole.mfb");
+    mfb::write(&body, &whole).unwrap();
+    let bytes = std::fs::read(&whole).unwrap();
+    let no_shapes = ReadOptions {
+        shapes: false,
+        verify: true,
+    };
+    mfb::read(&whole, &no_shapes).unwrap();
+    for cut in [bytes.len() / 2, bytes.len() - 8, bytes.len() - 1] {
+        let p = dir.path().join("cut.mfb");
+        std::fs::write(&p, &bytes[..cut]).unwrap();
+        for e in [
+            mfb::read_header(&p).map(|_| ()).unwrap_err(),
+            mfb::read(&p, &no_shapes).map(|_| ()).unwrap_err(),
+            mfb::read(&p, &ReadOptions::default())
+                .map(|_| ())
+                .unwrap_err(),
+        ] {
+            assert!(matches!(e, MfbError::Truncated { .. }), "cut {cut}: {e}");
+            assert_names(&e.to_string(), &["cut.mfb", "truncated"]);
+        }
+    }
+}
+
+/// A flipped byte in the stored damping matrix exited 0 (the matrix is rebuilt from the
+/// header, its bytes were never checked); a changed header value was taken as written. Both
+/// are refused, and a version 1 file (no header checksum) is still read.
+#[test]
+fn damaged_mfb_damping_and_header_are_refused() {
+    use modalflex::modal::mfb::{self, MfbError, ReadOptions};
+    let body = small_body(false);
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("b.mfb");
+    mfb::write(&body, &p).unwrap();
+    let bytes = std::fs::read(&p).unwrap();
+    let (header, data) = mfb_parts(&bytes);
+    let h = mfb::read_header(&p).unwrap();
+    let damp = h
+        .arrays
+        .iter()
+        .find(|a| a.name == "damping_matrix")
+        .unwrap();
+    let mut bad = data.clone();
+    bad[damp.offset as usize + 3] ^= 0x10;
+    for opts in [
+        ReadOptions::default(),
+        ReadOptions {
+            shapes: false,
+            verify: true,
+        },
+    ] {
+        let e = mfb::from_bytes(&mfb_join(&header, &bad), "b.mfb", &opts).unwrap_err();
+        assert!(
+            matches!(&e, MfbError::Checksum { array, .. } if array == "damping_matrix"),
+            "{e}"
+        );
+    }
+    // A header digit changed: the checksum no longer matches.
+    let m = format!("{}", body.mass_kg());
+    assert!(header.contains(&m));
+    let edited = header.replacen(&m, &format!("{}", 2.0 * body.mass_kg()), 1);
+    let e =
+        mfb::from_bytes(&mfb_join(&edited, &data), "b.mfb", &ReadOptions::default()).unwrap_err();
+    assert!(matches!(e, MfbError::BadHeader { .. }), "{e}");
+    assert_names(&e.to_string(), &["b.mfb", "checksum"]);
+    // Version 1 (no checksum): read as before, and its header values are checked.
+    let v1 = as_version_1(&header);
+    let back = mfb::from_bytes(&mfb_join(&v1, &data), "b.mfb", &ReadOptions::default()).unwrap();
+    assert_eq!(back.mass_kg(), body.mass_kg());
+    let max = format!("\"max_freq_hz\":{:?}", body.max_freq_hz());
+    for (from, to, words) in [
+        (m.clone(), format!("-{m}"), &["mass_kg"][..]),
+        (
+            max.clone(),
+            "\"max_freq_hz\":0.0".to_string(),
+            &["max_freq_hz"],
+        ),
+        (
+            "\"name\":\"end\"".to_string(),
+            "\"name\":\"bone\"".to_string(),
+            &["`bone`", "twice"],
+        ),
+        (
+            "\"format_version\":1".to_string(),
+            "\"format_version\":0".to_string(),
+            &["format_version 0"],
+        ),
+    ] {
+        assert!(v1.contains(&from), "{from}");
+        let e = mfb::from_bytes(
+            &mfb_join(&v1.replacen(&from, &to, 1), &data),
+            "b.mfb",
+            &ReadOptions::default(),
+        )
+        .map(|_| ())
+        .unwrap_err();
+        assert_names(&e.to_string(), &["b.mfb"]);
+        assert_names(&e.to_string(), words);
     }
 }

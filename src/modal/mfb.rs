@@ -1,4 +1,6 @@
-//! The reduced-body file `.mfb` (DESIGN §8): a JSON header and little-endian binary arrays.
+//! The reduced-body file `.mfb`: everything a solver needs of a Craig–Bampton body (units,
+//! material, provenance, interfaces, reduced matrices, modes, mass properties, shapes) as a
+//! JSON header and little-endian binary arrays.
 //!
 //! Layout:
 //! 1. 8 bytes magic `\x89MFB\r\n\x1a\n` (a text-mode transfer or a truncated start is caught
@@ -7,7 +9,9 @@
 //! 3. H bytes: the header, UTF-8 JSON ([`MfbHeader`]): format version, units, material,
 //!    provenance, cutoff, damping, interfaces (name, position, spider, slave nodes, weights),
 //!    counts, mass properties, and an index of the arrays (name, type, shape, byte offset from
-//!    the start of the data, SHA-256 of the bytes);
+//!    the start of the data, SHA-256 of the bytes) and, from format version 2 on, as its last
+//!    key `header_sha256`: the SHA-256 of the header's JSON without that key (version 1
+//!    files have none and are still read);
 //! 4. the arrays, back to back, column-major, f64 LE (u64 LE for the connectivity): reduced
 //!    M, K, damping matrix, fixed-interface and orthonormal eigenvalues, the orthonormal
 //!    basis, the node coordinates, the connectivity, the shape moments and the displacement
@@ -15,10 +19,13 @@
 //!
 //! Every f64 is stored bit for bit and the header's numbers are printed shortest-round-trip
 //! (serde_json with `float_roundtrip`), so `read(write(b)) == b` exactly. Writes are atomic
-//! ([`crate::io::write_atomic`]). A wrong magic, a header that is not valid JSON, a newer
-//! `format_version`, an array running past the end of the file (truncation), a checksum
-//! mismatch (corruption) or inconsistent counts is an [`MfbError`] naming the file and the
-//! array — never a panic.
+//! ([`crate::io::write_atomic`]). A wrong magic, a header that is not valid JSON or does not
+//! match its checksum, an unknown `format_version`, any array of the index running past the
+//! end of the file (truncation — checked against the file's length even when the arrays are
+//! not read), an array checksum mismatch (corruption; every array that is read is checked,
+//! the stored damping matrix too), inconsistent counts or header values no writer produces
+//! (mass ≤ 0, cutoff ≤ 0, a repeated interface name, mode indices out of order or beyond the
+//! Sturm count) is an [`MfbError`] naming the file and the array or value — never a panic.
 //!
 //! Size: the shapes dominate (3·n_nodes × n_r doubles: 1000 modes on 12 000 nodes ≈ 290 MB).
 //! [`ReadOptions::shapes`] = false skips reading them (and checksumming them): the rest of
@@ -37,8 +44,16 @@ use super::reduced::{BodyMesh, MassProperties, Provenance, ReducedBody, ShapeMom
 use crate::fe::Material;
 use crate::mesh::ElementOrder;
 
-/// The format version this build writes (and the newest it reads).
-pub const FORMAT_VERSION: u32 = 1;
+/// The format version this build writes (and the newest it reads). Version 2 added the
+/// header checksum (`header_sha256`, the last key of the JSON); the arrays are laid out as in
+/// version 1, whose files (without a header checksum) are still read.
+pub const FORMAT_VERSION: u32 = 2;
+
+/// The first format version whose header carries `header_sha256`.
+const HEADER_CHECKSUM_VERSION: u64 = 2;
+
+/// The JSON text before the 64 hex digits of the header checksum, at the end of the header.
+const CHECKSUM_KEY: &[u8] = b",\"header_sha256\":\"";
 
 /// The format version recorded in reduction keys ([`super::build::ReduceOptions::key`]): it
 /// names what a reduction computes, not the file layout, so it stays 1 while the layout
@@ -238,6 +253,10 @@ pub struct MfbHeader {
     pub orthonormal_frequencies_hz: Vec<f64>,
     /// The binary arrays.
     pub arrays: Vec<ArrayEntry>,
+    /// SHA-256 (hex) of the header's JSON without this key (format version 2 on; always the
+    /// last key, written as `,"header_sha256":"…"}`); absent in version 1 files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub header_sha256: Option<String>,
 }
 
 /// Scalar parts of [`ShapeMoments`].
@@ -413,11 +432,13 @@ pub fn write(body: &ReducedBody, path: &Path) -> Result<(), MfbError> {
         fixed_interface_frequencies_hz: body.fixed_interface_frequencies_hz(),
         orthonormal_frequencies_hz: body.orthonormal_frequencies_hz(),
         arrays: entries,
+        header_sha256: None,
     };
     let json = serde_json::to_vec(&header).map_err(|e| MfbError::BadHeader {
         file: path.display().to_string(),
         reason: format!("cannot serialise the header: {e}"),
     })?;
+    let json = seal_header(json);
     crate::io::write_atomic(path, |w: &mut dyn Write| {
         w.write_all(&MAGIC)?;
         w.write_all(&(json.len() as u64).to_le_bytes())?;
@@ -454,7 +475,11 @@ pub fn read_header(path: &Path) -> Result<MfbHeader, MfbError> {
     let hlen = check_start(&file, &head, len)?;
     let mut json = vec![0u8; hlen as usize];
     f.read_exact(&mut json).map_err(io)?;
-    parse_header(&file, &json)
+    let h = parse_header(&file, &json)?;
+    // The arrays are not read here, but a file too short for its index is refused all the
+    // same (`inspect` would otherwise describe a truncated body).
+    check_extent(&file, &h, 16 + hlen, len)?;
+    Ok(h)
 }
 
 fn check_start(file: &str, head: &[u8], len: u64) -> Result<u64, MfbError> {
@@ -472,6 +497,89 @@ fn check_start(file: &str, head: &[u8], len: u64) -> Result<u64, MfbError> {
         });
     }
     Ok(hlen)
+}
+
+/// Appends the checksum key to a header's JSON: `{…}` becomes `{…,"header_sha256":"HEX"}`
+/// with HEX the SHA-256 of `{…}`.
+fn seal_header(mut json: Vec<u8>) -> Vec<u8> {
+    let digest = super::build::sha256_hex(&json);
+    json.pop(); // the closing brace
+    json.extend_from_slice(CHECKSUM_KEY);
+    json.extend_from_slice(digest.as_bytes());
+    json.extend_from_slice(b"\"}");
+    json
+}
+
+/// Checks the header checksum of a sealed header (see [`seal_header`]).
+fn check_header_checksum(file: &str, json: &[u8]) -> Result<(), MfbError> {
+    let bad = |reason: &str| MfbError::BadHeader {
+        file: file.into(),
+        reason: reason.into(),
+    };
+    let n = json.len();
+    let tail = CHECKSUM_KEY.len() + 64 + 2;
+    if n < tail + 1 || &json[n - tail..n - 66] != CHECKSUM_KEY || &json[n - 2..] != b"\"}" {
+        return Err(bad(
+            "no header checksum (`header_sha256` must be the last key from format version 2 on)",
+        ));
+    }
+    let mut unsealed = json[..n - tail].to_vec();
+    unsealed.push(b'}');
+    if super::build::sha256_hex(&unsealed).as_bytes() != &json[n - 66..n - 2] {
+        return Err(bad("the header does not match its checksum (SHA-256)"));
+    }
+    Ok(())
+}
+
+/// Values of a parsed header that no writer produces: refused before any array is used.
+fn check_header_values(file: &str, h: &MfbHeader) -> Result<(), MfbError> {
+    let bad = |reason: String| MfbError::Inconsistent {
+        file: file.into(),
+        reason,
+    };
+    let m = h.mass_properties.mass_kg;
+    if !(m.is_finite() && m > 0.0) {
+        return Err(bad(format!("mass_kg must be positive, got {m}")));
+    }
+    if !(h.max_freq_hz.is_finite() && h.max_freq_hz > 0.0) {
+        return Err(bad(format!(
+            "max_freq_hz must be positive, got {}",
+            h.max_freq_hz
+        )));
+    }
+    if let Some(f) = h.effective_cutoff_hz
+        && !(f.is_finite() && f > 0.0)
+    {
+        return Err(bad(format!(
+            "effective_cutoff_hz must be positive, got {f}"
+        )));
+    }
+    let p = &h.mass_properties;
+    if !(p.center_of_mass.iter().all(|x| x.is_finite())
+        && p.inertia_about_com.iter().flatten().all(|x| x.is_finite()))
+    {
+        return Err(bad("the centre of mass or the inertia is not finite".into()));
+    }
+    for (i, a) in h.interfaces.iter().enumerate() {
+        if h.interfaces[..i].iter().any(|b| b.name == a.name) {
+            return Err(bad(format!("interface name `{}` appears twice", a.name)));
+        }
+    }
+    // Kept fixed-interface modes: original indices, ascending, below the Sturm count when
+    // there is one (the modes found below the cutoff).
+    let idx = &h.fixed_mode_index;
+    if idx.windows(2).any(|w| w[1] <= w[0]) {
+        return Err(bad("fixed_mode_index is not strictly ascending".into()));
+    }
+    if let (Some(&last), Some(n)) = (idx.last(), h.sturm_count)
+        && last >= n.max(idx.len())
+    {
+        return Err(bad(format!(
+            "fixed_mode_index names mode {last}, but only {} modes were found below the cutoff",
+            n.max(idx.len())
+        )));
+    }
+    Ok(())
 }
 
 fn parse_header(file: &str, json: &[u8]) -> Result<MfbHeader, MfbError> {
@@ -495,10 +603,47 @@ fn parse_header(file: &str, json: &[u8]) -> Result<MfbHeader, MfbError> {
             supported: FORMAT_VERSION,
         });
     }
-    serde_json::from_value(value).map_err(|e| MfbError::BadHeader {
+    if version == 0 {
+        return Err(MfbError::BadHeader {
+            file: file.into(),
+            reason: "format_version 0 does not exist (versions start at 1)".into(),
+        });
+    }
+    if version >= HEADER_CHECKSUM_VERSION {
+        check_header_checksum(file, json)?;
+    }
+    let h: MfbHeader = serde_json::from_value(value).map_err(|e| MfbError::BadHeader {
         file: file.into(),
         reason: e.to_string(),
-    })
+    })?;
+    check_header_values(file, &h)?;
+    Ok(h)
+}
+
+/// Byte length of an array's data (8 bytes per element), `None` on overflow.
+fn array_bytes(e: &ArrayEntry) -> Option<u64> {
+    e.shape[0]
+        .checked_mul(e.shape[1])
+        .and_then(|n| n.checked_mul(8))
+}
+
+/// Checks that every array of the index lies inside a data section of `data_len` bytes (so a
+/// truncated file is refused even when the arrays at its end are not read).
+fn check_extent(file: &str, h: &MfbHeader, base: u64, len: u64) -> Result<(), MfbError> {
+    let data_len = len.saturating_sub(base);
+    for e in &h.arrays {
+        let end = array_bytes(e).and_then(|n| e.offset.checked_add(n));
+        if end.is_none_or(|end| end > data_len) {
+            return Err(MfbError::Truncated {
+                file: file.into(),
+                what: format!("array `{}`", e.name),
+                start: base.saturating_add(e.offset),
+                end: end.map_or(u64::MAX, |x| base.saturating_add(x)),
+                len,
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Reads a body. See [`ReadOptions`]. Without shapes only the bytes before the shapes array
@@ -511,12 +656,13 @@ pub fn read(path: &Path, opts: &ReadOptions) -> Result<ReducedBody, MfbError> {
         source,
     };
     if !opts.shapes {
+        // Checks the whole index against the file's length.
         let h = read_header(path)?;
+        let mut f = std::fs::File::open(path).map_err(io)?;
+        let mut head = [0u8; 16];
+        f.read_exact(&mut head).map_err(io)?;
+        let header_len = u64::from_le_bytes(head[8..16].try_into().unwrap_or([0; 8]));
         if let Some(shapes) = h.arrays.iter().find(|a| a.name == "shapes") {
-            let mut f = std::fs::File::open(path).map_err(io)?;
-            let mut head = [0u8; 16];
-            f.read_exact(&mut head).map_err(io)?;
-            let header_len = u64::from_le_bytes(head[8..16].try_into().unwrap_or([0; 8]));
             let others_end = h
                 .arrays
                 .iter()
@@ -532,7 +678,7 @@ pub fn read(path: &Path, opts: &ReadOptions) -> Result<ReducedBody, MfbError> {
                 f.take(header_len.saturating_add(others_end))
                     .read_to_end(&mut bytes)
                     .map_err(io)?;
-                return from_bytes(&bytes, &file, opts);
+                return decode(&bytes, &file, opts, false);
             }
         }
     }
@@ -542,6 +688,17 @@ pub fn read(path: &Path, opts: &ReadOptions) -> Result<ReducedBody, MfbError> {
 
 /// Decodes a body from the bytes of an `.mfb` file (`file` names it in errors).
 pub fn from_bytes(bytes: &[u8], file: &str, opts: &ReadOptions) -> Result<ReducedBody, MfbError> {
+    decode(bytes, file, opts, true)
+}
+
+/// [`from_bytes`]; `whole` = false for the leading part of a file whose index was already
+/// checked against its length.
+fn decode(
+    bytes: &[u8],
+    file: &str,
+    opts: &ReadOptions,
+    whole: bool,
+) -> Result<ReducedBody, MfbError> {
     let len = bytes.len() as u64;
     if len < 16 {
         return Err(MfbError::Truncated {
@@ -556,6 +713,11 @@ pub fn from_bytes(bytes: &[u8], file: &str, opts: &ReadOptions) -> Result<Reduce
     let h = parse_header(file, &bytes[16..16 + hlen as usize])?;
     let data = &bytes[16 + hlen as usize..];
     let base = 16 + hlen;
+    // The whole index against the whole file, also for the arrays not read here (the shapes
+    // without `opts.shapes`); a partial read has checked it against the file's length.
+    if whole {
+        check_extent(file, &h, base, len)?;
+    }
     let inconsistent = |reason: String| MfbError::Inconsistent {
         file: file.into(),
         reason,
@@ -623,6 +785,9 @@ pub fn from_bytes(bytes: &[u8], file: &str, opts: &ReadOptions) -> Result<Reduce
     let nru = nr as usize;
     let m_r = to_mat(f64s("mass_matrix", [nr, nr])?, nru, nru);
     let k_r = to_mat(f64s("stiffness_matrix", [nr, nr])?, nru, nru);
+    // The damping matrix is rebuilt from the header's model, but its stored bytes are still
+    // checked: a damaged file is refused, not half-used.
+    f64s("damping_matrix", [nr, nr])?;
     let fixed = f64s("fixed_interface_eigenvalues", [c.modes, 1])?;
     let ortho = f64s("orthonormal_eigenvalues", [nr, 1])?;
     let basis = to_mat(f64s("orthonormal_basis", [nr, nr])?, nru, nru);
