@@ -749,3 +749,72 @@ fn damaged_mfb_damping_and_header_are_refused() {
         assert_names(&e.to_string(), words);
     }
 }
+
+/// `summary.json` reports where statics put the joints: the 8 N load on the 800 N/m spring
+/// moves the slider 10 mm along its axis (the rail marker's z, world x).
+#[test]
+fn summary_reports_joint_coordinates_at_equilibrium() {
+    let load = "\n[[forces]]\nname = \"push\"\ntype = \"force\"\nmarker = \"m.cm\"\n\
+                direction = [1.0, 0.0, 0.0]\nsignal = { type = \"constant\", value = 8.0 }\n\
+                \n[statics]\n";
+    let (_d, r) = run(&format!("{RAIL}{load}"));
+    let s = r.unwrap();
+    let q = &s["statics"]["joint_coordinates"]["slide"];
+    let z = q["z"].as_f64().unwrap();
+    assert!((z - 0.01).abs() < 1e-12, "{q}");
+    for a in ["x", "y", "rx", "ry", "rz"] {
+        assert!(q[a].as_f64().unwrap().abs() < 1e-12, "{q}");
+    }
+}
+
+/// The command line printed an error's cause twice (`Is a directory (os error 21): Is a
+/// directory (os error 21)`); and a receptance asked of a held interface named it
+/// "interface 0" instead of by its name.
+#[test]
+fn errors_say_their_cause_once_and_name_interfaces() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_modalflex"))
+        .arg("run")
+        .arg(dir.path())
+        .arg("-o")
+        .arg(dir.path().join("out"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.matches("os error 21").count(), 1, "{err}");
+    use modalflex::modal::damping::Damping;
+    use modalflex::modal::frf::reduced_receptance;
+    let body = small_body(false);
+    let e = reduced_receptance(
+        &body,
+        &[0],
+        &[2],
+        &[10.0],
+        &Damping::LossFactor { eta: 0.1 },
+    )
+    .unwrap_err()
+    .to_string();
+    assert_names(&e, &["`bone`", "held"]);
+}
+
+/// Measured data with a bad number was reported as `d.csv: d.csv:4:2: …`: the file is named
+/// once.
+#[test]
+fn a_bad_data_file_is_named_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().join("d.csv");
+    std::fs::write(&d, "freq_hz,mag,phase_deg\n5,1,2\n10,1,2\n20,x,3\n").unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_modalflex"))
+        .arg("compare")
+        .arg("--data")
+        .arg(&d)
+        .arg("-o")
+        .arg(dir.path().join("out"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.matches("d.csv").count(), 1, "{err}");
+    assert!(err.contains("d.csv:4:2"), "{err}");
+}

@@ -1,9 +1,10 @@
 //! `modalflex run`: reads a model file, builds the system and runs its analyses, writing
-//! (contract of issue #5):
+//! (the file names, columns and keys are a contract):
 //! - `DIR/frf.csv` — columns `freq_hz,re,im` of the requested quantity (SI), and `DIR/frf.svg`
 //!   (magnitude and phase);
 //! - `DIR/transient.csv` — `t_s` and one column per requested output, named in the model;
-//! - `DIR/summary.json` — DOFs, analyses, timings, the static residual, modes.
+//! - `DIR/summary.json` — DOFs, analyses, timings, the static residual, contact forces and
+//!   joint coordinates at the equilibrium, modes.
 //!
 //! Every file is written atomically; the summary comes last, so its presence means the run
 //! finished.
@@ -298,6 +299,21 @@ pub fn run_model(
             .zip(&sys.contacts)
             .map(|(s, c)| json!({"name": c.name, "penetration_m": s.penetration, "force_n": s.force}))
             .collect();
+        // The six relative coordinates of every joint at the equilibrium (m, rad): where the
+        // preload has put the joints, e.g. the finger's flexion angles.
+        let joints: serde_json::Map<String, Value> = sys
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(ji, j)| {
+                let s = sys.joint_relative(&r.state, ji).s;
+                let axes: serde_json::Map<String, Value> = Axis::ALL
+                    .iter()
+                    .map(|a| (a.name().to_string(), json!(s[a.index()])))
+                    .collect();
+                (j.name.clone(), Value::Object(axes))
+            })
+            .collect();
         summary.insert(
             "statics".into(),
             json!({
@@ -305,6 +321,7 @@ pub fn run_model(
                 "iterations": r.iterations,
                 "constraint_violation": r.constraint_violation,
                 "contacts": contacts,
+                "joint_coordinates": joints,
             }),
         );
         analyses.push("statics");

@@ -132,7 +132,17 @@ pub fn reduced_receptance(
     damping
         .validate()
         .map_err(|e| FrfError::Damping(e.to_string()))?;
-    check_dofs(body.interfaces().len(), fixed, dofs)?;
+    let itfs = body.interfaces();
+    for &d in dofs {
+        if d < 6 * itfs.len() && fixed.contains(&(d / 6)) {
+            return Err(FrfError::Invalid(format!(
+                "DOF {} of interface `{}` is held: its receptance is zero",
+                DIRECTIONS[d % 6],
+                itfs[d / 6].name
+            )));
+        }
+    }
+    check_dofs(itfs.len(), fixed, dofs)?;
     let eta = damping.loss_factor().unwrap_or(0.0);
     let diagonal = |lambda: &[f64], coef: &[f64], xs: &Mat<f64>| -> Vec<Mat<c64>> {
         freqs_hz

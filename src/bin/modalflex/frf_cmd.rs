@@ -146,6 +146,12 @@ pub fn run(a: FrfArgs) -> anyhow::Result<()> {
         t0.elapsed().as_secs_f64(),
         damping.describe()
     );
+    // Never write NaN or ∞ rows (a singular response is an error naming its frequency).
+    for (f, m) in freqs.iter().zip(&h) {
+        if (0..m.nrows()).any(|j| !(m[(j, 0)].re.is_finite() && m[(j, 0)].im.is_finite())) {
+            bail!("the receptance at {f} Hz is not finite; nothing written");
+        }
+    }
     write_csv(&a, &freqs, &h)?;
     eprintln!("wrote {}", a.output.display());
     Ok(())

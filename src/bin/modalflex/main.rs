@@ -88,8 +88,35 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_chain(&e));
             ExitCode::from(1)
         }
     }
+}
+
+/// The error and its causes joined by ": ", each said once: many library errors already
+/// print their cause (`cannot read F: Is a directory`), and a context that names a file is
+/// dropped when the next message starts with it (`d.csv` then `d.csv:5:2: …`), also inside
+/// one message.
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    for cause in e.chain() {
+        let mut c = cause.to_string();
+        // One message that names its file twice (`d.csv: d.csv:5:2: …`, a wrapper that
+        // prefixes the file to an error that already starts with it).
+        if let Some((head, rest)) = c.split_once(": ")
+            && !head.is_empty()
+            && rest.starts_with(head)
+        {
+            c = rest.to_string();
+        }
+        if parts.iter().any(|p| p.contains(&c)) {
+            continue;
+        }
+        match parts.last_mut() {
+            Some(last) if c.starts_with(last.as_str()) => *last = c,
+            _ => parts.push(c),
+        }
+    }
+    parts.join(": ")
 }
