@@ -1,8 +1,8 @@
-//! Regression tests for the defects of issue 10 (a code review of the eigen solver, the
-//! element checks and the inputs), one per item, each named after what it guards. Each one
-//! that compiles against the code before the fix (commit 6b05d41) was run there, one test at
-//! a time, and failed (the item-3 test uses the new `cluster_beyond_count`/`extend_clusters`
-//! API; its CLI twin in tests/modes_cli.rs failed there).
+//! Regression tests for defects found by a review of the eigen solver, the element checks and
+//! the inputs, one per defect, each named after what it guards. Each one that compiles against
+//! the code before its fix (commit 6b05d41) was run there, one test at a time, and failed (the
+//! degenerate-pair test uses the newer `cluster_beyond_count`/`extend_clusters` API; its CLI
+//! twin in tests/modes_cli.rs failed there).
 
 use faer::sparse::{SparseColMat, Triplet};
 use modalflex::fe::{AssemblyPlan, DofMap, Material, assemble};
@@ -29,7 +29,7 @@ fn steel_free_free(size: f64) -> (SparseColMat<usize, f64>, SparseColMat<usize, 
     assemble(&mesh, &steel, &DofMap::all_free(mesh.n_nodes())).unwrap()
 }
 
-/// Item 1: rigid-mode eigenvalues are rounding noise of order ε‖K‖/‖M‖, so a free-free steel
+/// Rigid-mode eigenvalues are rounding noise of order ε‖K‖/‖M‖, so a free-free steel
 /// body at a low cutoff was refused as "not positive semi-definite" by a tolerance that
 /// shrank with the cutoff (−1e-8·λ_c). Whether the noise of a given cutoff's run falls below
 /// that tolerance is a matter of rounding, so several cutoffs are asked: on the code before
@@ -51,8 +51,8 @@ fn free_free_steel_tube_at_a_low_cutoff_keeps_its_rigid_modes() {
     }
 }
 
-/// Item 2: a cutoff inside the rigid-mode noise band was not refused: the walk ran Lanczos
-/// run after run and then failed obscurely (the issue saw "inertia counts are not monotone"
+/// A cutoff inside the rigid-mode noise band was not refused: the walk ran Lanczos
+/// run after run and then failed obscurely (a reported run saw "inertia counts are not monotone"
 /// after 37 s; on this coarse tube the code before the fix failed with a dense
 /// `NoConvergence` after 11 s). It is now refused at once with a named option.
 #[test]
@@ -72,7 +72,7 @@ fn cutoff_inside_the_rigid_mode_noise_is_refused_up_front() {
     assert!(t.elapsed().as_secs_f64() < 10.0, "{:?}", t.elapsed());
 }
 
-/// Item 3: `Lowest { count }` could keep one mode of an exactly degenerate pair (which one
+/// `Lowest { count }` could keep one mode of an exactly degenerate pair (which one
 /// depended on the seed) without a word. The library now reports the cut
 /// (`cluster_beyond_count`) and returns the whole cluster with `extend_clusters`; `modes
 /// --count` reports it (tests/modes_cli.rs).
@@ -109,7 +109,7 @@ fn count_never_cuts_a_degenerate_pair_silently() {
     assert!((c[i + 1] - c[i]).abs() < 1e-8 * c[i]);
 }
 
-/// Item 5: the LDLᵀ has no pivoting; a shift that leaves a pivot at rounding level (σ almost
+/// The LDLᵀ has no pivoting; a shift that leaves a pivot at rounding level (σ almost
 /// on an eigenvalue of a leading submatrix) gave a factor with huge growth. The shift is now
 /// moved and the factor made again, and the inertia still matches the dense count.
 #[test]
@@ -145,7 +145,7 @@ fn a_near_zero_pivot_moves_the_shift() {
     );
 }
 
-/// Item 7: det J was checked at the quadrature points only, so a Tet10 whose midside node
+/// det J was checked at the quadrature points only, so a Tet10 whose midside node
 /// sits at 0.18 of its edge (det J < 0 near a vertex) was solved without complaint.
 #[test]
 fn tet10_with_an_inverted_corner_is_refused_by_the_assembly_plan() {
@@ -173,7 +173,7 @@ fn tet10_with_an_inverted_corner_is_refused_by_the_assembly_plan() {
     );
 }
 
-/// Item 10: a cutoff whose λ = (2πf)² overflows gave "singular at sigma = inf".
+/// A cutoff whose λ = (2πf)² overflows gave "singular at sigma = inf".
 #[test]
 fn an_infinite_cutoff_eigenvalue_is_refused_by_name() {
     let (k, m) = steel_free_free(0.008);
@@ -189,7 +189,7 @@ fn an_infinite_cutoff_eigenvalue_is_refused_by_name() {
     }
 }
 
-/// Item 11: `eigen::solve` multiplies by both triangles; a lower-triangle-only M was taken
+/// `eigen::solve` multiplies by both triangles; a lower-triangle-only M was taken
 /// as given (on this tube the code before the fix ran 20 s and failed with a dense
 /// `NoConvergence`; wrong modes where it converged). It is now refused up front.
 #[test]

@@ -1,4 +1,6 @@
-//! The combined rigid/flexible multibody solver (DESIGN §9, issue #5 = tracker issue 7).
+//! The combined rigid/flexible multibody solver: rigid, massless and reduced flexible bodies,
+//! joints, force elements and contact, with statics, linearisation, modes, frequency response
+//! and time integration.
 //!
 //! A [`System`] holds bodies (ground, rigid, massless, flexible Craig–Bampton bodies in the
 //! floating frame of reference), markers (named frames fixed on bodies, or the interface nodes

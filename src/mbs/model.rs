@@ -2,8 +2,11 @@
 //! markers, joints, forces, contacts, gravity and the analyses of `modalflex run`. Every table
 //! denies unknown keys (serde `deny_unknown_fields`): a typo is an error naming the key and
 //! its line, never silently ignored. Keys that do not apply to an element's `type` are errors
-//! too. The same structs serialise back to TOML, so a model builder (the hand of issue #6) can
-//! write model files.
+//! too. The same structs serialise back to TOML, so a model builder (the hand model in
+//! `crate::hand`) can write model files. Values are checked when the model is built: non-finite
+//! gravity, positions or rotation vectors, a rotation given in more than one form, a zero or
+//! parallel axis, a repeated free axis, a contact of a body with itself and a non-positive
+//! statics tolerance are errors naming the key and the element.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;

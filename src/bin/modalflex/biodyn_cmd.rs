@@ -1,4 +1,5 @@
-//! `modalflex phalanx | fit | h1`: the biodynamics commands (issue #3), thin wrappers over
+//! `modalflex phalanx | fit | h1`: the biodynamics commands (lumped finger models, fitting,
+//! H1 estimation), thin wrappers over
 //! `modalflex::biodyn`. All values SI, frequencies in Hz.
 
 use anyhow::{Context, Result, bail};
