@@ -1,11 +1,18 @@
-//! A seeded mutation fuzzer for the input readers (issue 10): the MSH reader (4.1 and 2.2),
-//! the parameter and bounds TOML readers and the response and signal CSV readers must answer
-//! every mutated input with `Ok` or a named error — never a panic.
+//! A seeded mutation fuzzer for the input readers: the MSH reader (4.1 and 2.2), the
+//! lumped-model parameter and bounds TOML readers, the response and signal CSV readers, the
+//! multibody model files (read, built, settled by statics, linearised and their modes
+//! solved), the hand parameter file and the `.mfb` body file (its JSON header as text, and
+//! its bytes) must answer every mutated input with `Ok` or a named error — never a panic.
 //!
 //! Seeds: the shipped Gmsh meshes, a small generated mesh written by our writer, the shipped
-//! model TOML files, and small response/signal CSV texts in the documented formats. Each case
+//! lumped-model TOML files, small response/signal CSV texts in the documented formats, the
+//! shipped rigid multibody models and small models that once panicked (one DOF with
+//! `[modal]`, a pendulum held by gravity alone), the shipped hand parameter file, and the
+//! `.mfb` file of a small reduced tube (its header with the checksum of format version 2 and
+//! as a version 1 header without one, so that mutations reach the value checks). Each case
 //! applies 1–4 random mutations (byte flips, deletions, duplicated or dropped lines, numbers
-//! replaced by extremes such as `nan`, `-1`, `1e308`, `18446744073709551616`, truncation).
+//! replaced by extremes such as `nan`, `-1`, `1e308`, `18446744073709551616`, truncation);
+//! the `.mfb` bytes get byte flips, truncation and a changed header length.
 //!
 //! CI: 3000 cases (seconds). A long run: `MODALFLEX_FUZZ_CASES=200000 cargo test --release
 //! --test fuzz_readers -- --nocapture` (and `MODALFLEX_FUZZ_SEED` to vary the stream). The
@@ -15,8 +22,11 @@
 use modalflex::biodyn::csvio::{parse_response_csv, parse_signals_csv};
 use modalflex::biodyn::phalanx::{Bounds, PhalanxParams};
 use modalflex::biodyn::response::ResponseKind;
+use modalflex::hand::params::HandParams;
+use modalflex::mbs::model::{FileFlexSource, parse_model};
 use modalflex::mesh::generate::{TubeSpec, tube};
 use modalflex::mesh::{ElementOrder, gmsh};
+use modalflex::modal::mfb;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::Path;
 
@@ -196,6 +206,19 @@ fn mutated_inputs_never_panic_the_readers() {
         parse_response_csv(t, Path::new("fuzz.csv"), ResponseKind::ApparentMass).is_ok()
     });
     let signals: Reader = Box::new(|t: &str| parse_signals_csv(t, Path::new("fuzz.csv")).is_ok());
+    let model: Reader = Box::new(|t: &str| model_analyses(t));
+    let hand: Reader = Box::new(|t: &str| HandParams::from_toml_str(t, "fuzz.toml").is_ok());
+    let (mfb_bytes, mfb_header, mfb_data) = small_mfb();
+    let mfb_v1 = as_version_1(&mfb_header);
+    let data = mfb_data.clone();
+    let header: Reader = Box::new(move |t: &str| {
+        mfb::from_bytes(
+            &join_mfb(t, &data),
+            "fuzz.mfb",
+            &mfb::ReadOptions::default(),
+        )
+        .is_ok()
+    });
     let response_csv = "# modalflex frequency response: kind=apparent_mass\n\
         freq_hz [Hz],re [kg],im [kg]\n5,0.0712,-0.0031\n10,0.0701,-0.0052\n20,0.065,-0.01\n";
     let magphase_csv = "freq_hz,mag,phase_deg,coherence\n5,0.07,-3,0.99\n10,0.07,-5,0.98\n";
@@ -242,6 +265,28 @@ fn mutated_inputs_never_panic_the_readers() {
         ("response.csv", response_csv.to_string(), &response, 2),
         ("magphase.csv", magphase_csv.to_string(), &response, 1),
         ("signals.csv", signals_csv.to_string(), &signals, 2),
+        (
+            "two-dof.toml",
+            read("models/examples/two-dof.toml"),
+            &model,
+            1,
+        ),
+        (
+            "finger-rigid.toml",
+            read("models/examples/finger-rigid.toml"),
+            &model,
+            1,
+        ),
+        ("one-dof modal.toml", ONE_DOF.to_string(), &model, 2),
+        ("hanging pendulum.toml", HANGING.to_string(), &model, 1),
+        (
+            "hand default.toml",
+            read("models/hand/default.toml"),
+            &hand,
+            1,
+        ),
+        ("mfb header v2", mfb_header.clone(), &header, 1),
+        ("mfb header v1", mfb_v1, &header, 2),
     ];
     // Every seed is valid as shipped: the fuzzer starts from inputs the readers accept.
     for (name, text, reader, _) in &seeds {
@@ -270,6 +315,40 @@ fn mutated_inputs_never_panic_the_readers() {
         }
         eprintln!("fuzz {name}: {n} executions, {ok} accepted, {err} named errors");
     }
+    // The `.mfb` bytes: flips anywhere (the header checksum and the array checksums must
+    // catch them), truncation, and a changed header length.
+    let n = cases.div_ceil(10);
+    let (mut ok, mut err) = (0usize, 0usize);
+    for _ in 0..n {
+        let mut b = mfb_bytes.clone();
+        for _ in 0..1 + rng.below(3) {
+            match rng.below(4) {
+                0 | 1 => {
+                    let k = rng.below(b.len());
+                    b[k] ^= 1 << rng.below(8);
+                }
+                2 => b.truncate(rng.below(b.len() + 1)),
+                _ if b.len() >= 16 => {
+                    let h = u64::from_le_bytes(b[8..16].try_into().unwrap());
+                    let h = match rng.below(3) {
+                        0 => h.wrapping_add(1 + rng.below(64) as u64),
+                        1 => h.saturating_sub(1 + rng.below(64) as u64),
+                        _ => rng.next(),
+                    };
+                    b[8..16].copy_from_slice(&h.to_le_bytes());
+                }
+                _ => {}
+            }
+        }
+        match catch_unwind(AssertUnwindSafe(|| {
+            mfb::from_bytes(&b, "fuzz.mfb", &mfb::ReadOptions::default()).is_ok()
+        })) {
+            Ok(true) => ok += 1,
+            Ok(false) => err += 1,
+            Err(_) => panics.push(("mfb bytes".to_string(), format!("{} bytes", b.len()))),
+        }
+    }
+    eprintln!("fuzz mfb bytes: {n} executions, {ok} accepted, {err} named errors");
     std::panic::set_hook(hook);
     eprintln!(
         "fuzz: {cases} cases requested, {} panics, {:.1} s",
@@ -283,4 +362,171 @@ fn mutated_inputs_never_panic_the_readers() {
             &t[..t.len().min(4000)]
         );
     }
+}
+
+/// A 2 kg mass on a rail with a spring-damper and `[modal]`: one independent DOF (its modes
+/// once panicked the QZ).
+const ONE_DOF: &str = r#"
+[model]
+name = "rail"
+
+[[bodies]]
+name = "m"
+mass = 2.0
+inertia = [1e-3, 1e-3, 1e-3]
+position = [0.1, 0.0, 0.0]
+
+[[markers]]
+name = "rail"
+body = "ground"
+position = [0.1, 0.0, 0.0]
+rotation = { z_axis = [1.0, 0.0, 0.0] }
+
+[[markers]]
+name = "rail"
+body = "m"
+rotation = { z_axis = [1.0, 0.0, 0.0] }
+
+[[markers]]
+name = "anchor"
+body = "ground"
+
+[[joints]]
+name = "slide"
+type = "prismatic"
+i = "ground.rail"
+j = "m.rail"
+
+[[forces]]
+name = "k"
+type = "spring_damper"
+i = "ground.anchor"
+j = "m.cm"
+stiffness = 800.0
+damping = 4.0
+
+[[forces]]
+name = "push"
+type = "force"
+marker = "m.cm"
+direction = [1.0, 0.0, 0.0]
+signal = { type = "constant", value = 1.0 }
+
+[statics]
+tolerance = 1e-10
+
+[modal]
+"#;
+
+/// A compound pendulum hanging under gravity (statics once refused it as unrestrained).
+const HANGING: &str = r#"
+[model]
+name = "hanging"
+gravity = [0.0, 0.0, -9.81]
+
+[[bodies]]
+name = "bone"
+mass = 0.3
+com = [0.0, 0.0, -0.12]
+inertia = [4.0e-4, 4.0e-4, 1.0e-5]
+
+[[markers]]
+name = "pivot"
+body = "ground"
+rotation = { z_axis = [0.0, 1.0, 0.0] }
+
+[[markers]]
+name = "pivot"
+body = "bone"
+rotation = { z_axis = [0.0, 1.0, 0.0] }
+
+[[joints]]
+name = "hinge"
+type = "revolute"
+i = "ground.pivot"
+j = "bone.pivot"
+
+[modal]
+"#;
+
+/// Reads a model, builds it, settles it, linearises it and solves its modes (no frequency
+/// sweep or transient: a mutated grid or step could make those arbitrarily long). `true`
+/// if every stage succeeds.
+fn model_analyses(text: &str) -> bool {
+    use modalflex::mbs::linearise::linearise;
+    use modalflex::mbs::modes::modes;
+    use modalflex::mbs::statics::{StaticOptions, solve_statics};
+    let Ok(model) = parse_model(text, Path::new("fuzz.toml")) else {
+        return false;
+    };
+    // Flexible bodies would read or reduce files: not this reader's business.
+    if model.bodies.iter().any(|b| b.kind == "flexible") {
+        return false;
+    }
+    let Ok(sys) = model.build(Path::new("."), &mut FileFlexSource::default()) else {
+        return false;
+    };
+    let opts = match &model.statics {
+        Some(s) => StaticOptions {
+            tolerance: s.tolerance,
+            max_iterations: s.max_iterations.min(60),
+        },
+        None => StaticOptions::default(),
+    };
+    let Ok(eq) = solve_statics(&sys, &opts) else {
+        return false;
+    };
+    let Ok(lin) = linearise(&sys, &eq) else {
+        return false;
+    };
+    modes(&sys, &lin).is_ok()
+}
+
+/// The `.mfb` file of a small free-free reduced tube (8 mm Tet10, 2 kHz, bone interface):
+/// its bytes, header JSON and data section.
+fn small_mfb() -> (Vec<u8>, String, Vec<u8>) {
+    use modalflex::fe::Material;
+    use modalflex::modal::build::{ReduceOptions, reduce_mesh};
+    use modalflex::modal::interface::InterfaceSpec;
+    let mesh = tube(&TubeSpec {
+        outer_diameter: 0.018,
+        inner_diameter: 0.008,
+        length: 0.025,
+        size: 0.008,
+        order: ElementOrder::Tet10,
+    })
+    .unwrap();
+    let itf: InterfaceSpec = serde_json::from_str(r#"{"name": "bone", "set": "bore"}"#).unwrap();
+    let opts = ReduceOptions {
+        max_freq_hz: 2000.0,
+        keep_shapes: true,
+        invariants: false,
+        ..Default::default()
+    };
+    let mat = Material::new(1e6, 0.45, 1050.0).unwrap();
+    let body = reduce_mesh(&mesh, &mat, &[], &[itf], &opts).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("b.mfb");
+    mfb::write(&body, &p).unwrap();
+    let bytes = std::fs::read(&p).unwrap();
+    let hlen = u64::from_le_bytes(bytes[8..16].try_into().unwrap()) as usize;
+    let header = String::from_utf8(bytes[16..16 + hlen].to_vec()).unwrap();
+    let data = bytes[16 + hlen..].to_vec();
+    (bytes, header, data)
+}
+
+fn join_mfb(header: &str, data: &[u8]) -> Vec<u8> {
+    let mut out = mfb::MAGIC.to_vec();
+    out.extend((header.len() as u64).to_le_bytes());
+    out.extend(header.as_bytes());
+    out.extend(data);
+    out
+}
+
+/// The header as a version 1 file has it: `format_version` 1, no checksum.
+fn as_version_1(header: &str) -> String {
+    let v = format!("\"format_version\":{}", mfb::FORMAT_VERSION);
+    let h = header.replacen(&v, "\"format_version\":1", 1);
+    let cut = h.rfind(",\"header_sha256\":").expect("a sealed header");
+    format!("{}}}", &h[..cut])
 }
