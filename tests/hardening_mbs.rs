@@ -818,3 +818,66 @@ fn a_bad_data_file_is_named_once() {
     assert_eq!(err.matches("d.csv").count(), 1, "{err}");
     assert!(err.contains("d.csv:4:2"), "{err}");
 }
+
+/// The clamped tube of `models/examples/clamped-tube.toml` on the shipped 4 mm Gmsh mesh at
+/// E = 1.5 MPa (38 DOFs): the QZ of its first-order pencil took 9.8 s and its roots had a
+/// backward error of 4e-13; every root now satisfies the quadratic pencil to rounding
+/// (5e-17 measured).
+#[test]
+fn damped_roots_of_the_clamped_gmsh_tube_are_roots_of_the_pencil() {
+    let mesh = Path::new(env!("CARGO_MANIFEST_DIR")).join("meshes/gmsh-tube-o2-v41.msh");
+    let dir = tempfile::tempdir().unwrap();
+    let text = format!(
+        r#"
+[model]
+name = "clamped-gmsh-tube"
+
+[[bodies]]
+name = "tube"
+type = "flexible"
+cache = "tube.mfb"
+
+[bodies.reduction]
+mesh = "{}"
+max_freq_hz = 1500.0
+keep_shapes = false
+
+[bodies.reduction.material]
+youngs_modulus = 1.5e6
+poisson_ratio = 0.45
+density = 1050.0
+
+[bodies.reduction.patches]
+dummy = "sector:-36.87,36.87,0.0095,0.0155"
+
+[[bodies.reduction.interfaces]]
+name = "bone"
+set = "bore"
+spider = "rigid"
+
+[[bodies.reduction.interfaces]]
+name = "dummy"
+set = "dummy"
+spider = "rigid"
+
+[bodies.reduction.damping]
+model = "constant_ratio"
+ratio = 0.05
+
+# The bone interface's master point: the centroid of the Gmsh mesh's bore nodes.
+[[markers]]
+name = "bone"
+body = "ground"
+position = [1.5031442886495727e-05, 1.0204310173040878e-05, 0.012475993027930567]
+
+[[joints]]
+name = "clamp"
+type = "fixed"
+i = "ground.bone"
+j = "tube.bone"
+"#,
+        mesh.display()
+    );
+    let damped = check_damped_roots(&text, dir.path());
+    assert!(damped.len() >= 30, "{}", damped.len());
+}
