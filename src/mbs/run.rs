@@ -1,9 +1,10 @@
 //! `modalflex run`: reads a model file, builds the system and runs its analyses, writing
-//! (contract of issue #5):
+//! (the file names, columns and keys are a contract):
 //! - `DIR/frf.csv` — columns `freq_hz,re,im` of the requested quantity (SI), and `DIR/frf.svg`
 //!   (magnitude and phase);
 //! - `DIR/transient.csv` — `t_s` and one column per requested output, named in the model;
-//! - `DIR/summary.json` — DOFs, analyses, timings, the static residual, modes.
+//! - `DIR/summary.json` — DOFs, analyses, timings, the static residual, contact forces and
+//!   joint coordinates at the equilibrium, modes.
 //!
 //! Every file is written atomically; the summary comes last, so its presence means the run
 //! finished.
@@ -32,8 +33,23 @@ fn probe(sys: &System, p: &ProbeSpec, what: &str) -> Result<Probe> {
             "`direction` must be non-zero",
         ));
     }
+    let marker = sys.marker_in(&p.marker, &format!(" in frf.{what}"))?;
+    if matches!(
+        sys.bodies[sys.markers[marker.0].body].kind,
+        super::bodies::BodyKind::Ground
+    ) {
+        // A force on ground moves nothing, and ground's response is identically zero: every
+        // quantity would be 0, ∞ or NaN.
+        return Err(invalid(
+            format!("frf.{what}"),
+            format!(
+                "marker `{}` is on ground, which does not move; choose a marker on a moving body",
+                p.marker
+            ),
+        ));
+    }
     Ok(Probe {
-        marker: sys.marker_in(&p.marker, &format!(" in frf.{what}"))?,
+        marker,
         direction: d,
         rotational: p.rotational,
     })
@@ -283,6 +299,21 @@ pub fn run_model(
             .zip(&sys.contacts)
             .map(|(s, c)| json!({"name": c.name, "penetration_m": s.penetration, "force_n": s.force}))
             .collect();
+        // The six relative coordinates of every joint at the equilibrium (m, rad): where the
+        // preload has put the joints, e.g. the finger's flexion angles.
+        let joints: serde_json::Map<String, Value> = sys
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(ji, j)| {
+                let s = sys.joint_relative(&r.state, ji).s;
+                let axes: serde_json::Map<String, Value> = Axis::ALL
+                    .iter()
+                    .map(|a| (a.name().to_string(), json!(s[a.index()])))
+                    .collect();
+                (j.name.clone(), Value::Object(axes))
+            })
+            .collect();
         summary.insert(
             "statics".into(),
             json!({
@@ -290,6 +321,7 @@ pub fn run_model(
                 "iterations": r.iterations,
                 "constraint_violation": r.constraint_violation,
                 "contacts": contacts,
+                "joint_coordinates": joints,
             }),
         );
         analyses.push("statics");
@@ -331,6 +363,21 @@ pub fn run_model(
         };
         timings.insert("frf".into(), json!(t.elapsed().as_secs_f64()));
         let vals = r.quantity(*q);
+        // Never write NaN or ∞ rows: a singular response (e.g. an impedance at a point that
+        // cannot move) is an error naming the first frequency where it happens.
+        if let Some((f, v)) = r
+            .freqs_hz
+            .iter()
+            .zip(&vals)
+            .find(|(_, v)| !(v.re.is_finite() && v.im.is_finite()))
+        {
+            return Err(MbsError::Numerical(format!(
+                "frf: the {} at {f} Hz is not finite ({} + {}i); nothing written",
+                q.name(),
+                v.re,
+                v.im
+            )));
+        }
         let csv = out_dir.join("frf.csv");
         crate::io::write_atomic(&csv, |w| {
             writeln!(w, "freq_hz,re,im")?;
