@@ -790,367 +790,404 @@ impl ModelFile {
             s.validate()?;
         }
         for bs in &self.bodies {
-            let item = format!("body `{}`", bs.name);
-            let rot = match &bs.rotation {
-                Some(r) => r.matrix(&item)?,
-                None => Matrix3::identity(),
-            };
-            let pos = Vector3::from(bs.position.unwrap_or([0.0; 3]));
-            if !pos.iter().all(|x| x.is_finite()) {
-                return Err(invalid(
-                    &item,
-                    format!("`position` must be finite (m), got {:?}", pos.as_slice()),
-                ));
-            }
-            let placement =
-                Isometry3::from_parts(Translation3::from(pos), UnitQuaternion::from_matrix(&rot));
-            let kind = match bs.kind.as_str() {
-                "rigid" => {
-                    no_key(bs.mfb.is_some(), &item, "mfb", "rigid")?;
-                    no_key(bs.reduction.is_some(), &item, "reduction", "rigid")?;
-                    no_key(bs.cache.is_some(), &item, "cache", "rigid")?;
-                    no_key(bs.damping_ratio.is_some(), &item, "damping_ratio", "rigid")?;
-                    no_key(bs.loss_factor.is_some(), &item, "loss_factor", "rigid")?;
-                    let com = Vector3::from(bs.com.unwrap_or([0.0; 3]));
-                    let mp = if let Some(sh) = &bs.shape {
-                        if bs.mass.is_some() || bs.inertia.is_some() || bs.inertia_matrix.is_some()
-                        {
-                            return Err(invalid(
-                                &item,
-                                "give either `shape` + `density` or `mass` + `inertia`, not both",
-                            ));
-                        }
-                        let shape = shape(sh, &item)?;
-                        let density = bs
-                            .density
-                            .ok_or_else(|| invalid(&item, "`shape` needs `density` (kg/m^3)"))?;
-                        let mut mp = shape.mass_properties(density, &item)?;
-                        mp.com = com;
-                        mp
-                    } else {
-                        no_key(
-                            bs.density.is_some(),
-                            &item,
-                            "density",
-                            "rigid without shape",
-                        )?;
-                        let mass = bs.mass.ok_or_else(|| invalid(&item, "a rigid body needs `mass` and `inertia` (or `shape` and `density`)"))?;
-                        let inertia = match (bs.inertia, bs.inertia_matrix) {
-                            (Some(d), None) => Matrix3::from_diagonal(&Vector3::from(d)),
-                            (None, Some(m)) => Matrix3::from_fn(|i, j| m[i][j]),
-                            (None, None) => {
-                                return Err(invalid(
-                                    &item,
-                                    "a rigid body needs `inertia` or `inertia_matrix` (kg*m^2)",
-                                ));
-                            }
-                            _ => {
-                                return Err(invalid(
-                                    &item,
-                                    "give `inertia` or `inertia_matrix`, not both",
-                                ));
-                            }
-                        };
-                        MassProperties { mass, com, inertia }
-                    };
-                    BodyKind::Rigid(mp)
-                }
-                "massless" => {
-                    for (k, p) in [
-                        ("mass", bs.mass.is_some()),
-                        (
-                            "inertia",
-                            bs.inertia.is_some() || bs.inertia_matrix.is_some(),
-                        ),
-                        ("shape", bs.shape.is_some()),
-                        ("density", bs.density.is_some()),
-                        ("com", bs.com.is_some()),
-                        ("mfb", bs.mfb.is_some()),
-                        ("reduction", bs.reduction.is_some()),
-                        ("damping_ratio", bs.damping_ratio.is_some()),
-                        ("loss_factor", bs.loss_factor.is_some()),
-                    ] {
-                        no_key(p, &item, k, "massless")?;
-                    }
-                    BodyKind::Massless
-                }
-                "flexible" => {
-                    for (k, p) in [
-                        ("mass", bs.mass.is_some()),
-                        (
-                            "inertia",
-                            bs.inertia.is_some() || bs.inertia_matrix.is_some(),
-                        ),
-                        ("shape", bs.shape.is_some()),
-                        ("density", bs.density.is_some()),
-                        ("com", bs.com.is_some()),
-                    ] {
-                        no_key(p, &item, k, "flexible")?;
-                    }
-                    let mut f = (*flex.flexible(bs, base_dir)?).clone();
-                    if let Some(z) = bs.damping_ratio {
-                        f.zeta = vec![z; f.n_modes()];
-                    }
-                    if let Some(e) = bs.loss_factor {
-                        f.loss_factor = Some(e);
-                    }
-                    BodyKind::Flexible(Arc::new(f))
-                }
-                other => {
-                    return Err(invalid(
-                        &item,
-                        format!("unknown body type `{other}` (rigid, massless, flexible)"),
-                    ));
-                }
-            };
-            b.add_body(Body {
-                name: bs.name.clone(),
-                kind,
-                placement,
-            })?;
+            add_body_spec(&mut b, bs, base_dir, flex)?;
         }
         for ms in &self.markers {
-            let item = format!("marker `{}.{}`", ms.body, ms.name);
-            let rot = match &ms.rotation {
-                Some(r) => r.matrix(&item)?,
-                None => Matrix3::identity(),
-            };
-            let p = Vector3::from(ms.position);
-            if !p.iter().all(|x| x.is_finite()) {
-                return Err(invalid(
-                    &item,
-                    format!("`position` must be finite (m), got {:?}", ms.position),
-                ));
-            }
-            match ms.frame.as_deref().unwrap_or("body") {
-                "body" => b.add_marker(&ms.body, &ms.name, p, rot)?,
-                "world" => b.add_marker_world(&ms.body, &ms.name, p, rot)?,
-                other => {
-                    return Err(invalid(
-                        item,
-                        format!("frame must be `body` or `world`, got `{other}`"),
-                    ));
-                }
-            };
+            add_marker_spec(&mut b, ms)?;
         }
         for js in &self.joints {
-            let ctx = format!(" in joint `{}`", js.name);
-            let (i, j) = (b.marker_in(&js.i, &ctx)?, b.marker_in(&js.j, &ctx)?);
-            let item = format!("joint `{}`", js.name);
-            let mut joint = if js.kind == "generic" {
-                let free = js
-                    .free
-                    .as_ref()
-                    .ok_or_else(|| invalid(&item, "a generic joint needs `free` (list of axes)"))?;
-                let mut locked = [true; 6];
-                for a in free {
-                    let ax = Axis::from_name(a).ok_or_else(|| {
-                        invalid(&item, format!("unknown axis `{a}` (x, y, z, rx, ry, rz)"))
-                    })?;
-                    if !locked[ax.index()] {
-                        return Err(invalid(
-                            &item,
-                            format!("axis `{a}` is listed twice in `free`"),
-                        ));
-                    }
-                    locked[ax.index()] = false;
-                }
-                Joint::generic(&js.name, i, j, locked)
-            } else {
-                no_key(js.free.is_some(), &item, "free", &js.kind)?;
-                Joint::by_kind(&js.kind, &js.name, i, j).ok_or_else(|| {
-                    invalid(&item, format!("unknown joint type `{}` (fixed, revolute, universal, prismatic, spherical, generic)", js.kind))
-                })?
-            };
-            for s in &js.springs {
-                let axis = Axis::from_name(&s.axis)
-                    .ok_or_else(|| invalid(&item, format!("unknown axis `{}`", s.axis)))?;
-                joint = joint.with_spring(JointSpring {
-                    axis,
-                    stiffness: s.stiffness,
-                    damping: s.damping,
-                    neutral: s.neutral,
-                })?;
-            }
-            b.add_joint(joint)?;
+            add_joint_spec(&mut b, js)?;
         }
         for fs in &self.forces {
-            let item = format!("force `{}`", fs.name);
-            let ctx = format!(" in force `{}`", fs.name);
-            let pair = |b: &SystemBuilder| -> Result<_> {
-                let i =
-                    fs.i.as_ref()
-                        .ok_or_else(|| invalid(&item, format!("type `{}` needs `i`", fs.kind)))?;
-                let j =
-                    fs.j.as_ref()
-                        .ok_or_else(|| invalid(&item, format!("type `{}` needs `j`", fs.kind)))?;
-                Ok((b.marker_in(i, &ctx)?, b.marker_in(j, &ctx)?))
-            };
-            let el = match fs.kind.as_str() {
-                "spring_damper" => {
-                    for (k, p) in [
-                        ("stiffness_matrix", fs.stiffness_matrix.is_some()),
-                        ("damping_matrix", fs.damping_matrix.is_some()),
-                        ("neutral", fs.neutral.is_some()),
-                        ("marker", fs.marker.is_some()),
-                        ("direction", fs.direction.is_some()),
-                        ("signal", fs.signal.is_some()),
-                        ("frame", fs.frame.is_some()),
-                    ] {
-                        no_key(p, &item, k, "spring_damper")?;
-                    }
-                    let (i, j) = pair(&b)?;
-                    let one = |v: &Option<OneOrSix>, k: &str| -> Result<f64> {
-                        match v {
-                            None => Ok(0.0),
-                            Some(OneOrSix::One(x)) => Ok(*x),
-                            Some(_) => Err(invalid(
-                                &item,
-                                format!("`{k}` of a spring_damper is one number"),
-                            )),
-                        }
-                    };
-                    ForceElement::SpringDamper(SpringDamper {
-                        name: fs.name.clone(),
-                        i,
-                        j,
-                        stiffness: one(&fs.stiffness, "stiffness")?,
-                        damping: one(&fs.damping, "damping")?,
-                        free_length: fs.free_length,
-                    })
-                }
-                "bushing" => {
-                    for (k, p) in [
-                        ("free_length", fs.free_length.is_some()),
-                        ("marker", fs.marker.is_some()),
-                        ("direction", fs.direction.is_some()),
-                        ("signal", fs.signal.is_some()),
-                        ("frame", fs.frame.is_some()),
-                    ] {
-                        no_key(p, &item, k, "bushing")?;
-                    }
-                    let (i, j) = pair(&b)?;
-                    let mat = |diag: &Option<OneOrSix>,
-                               full: &Option<[[f64; 6]; 6]>,
-                               k: &str|
-                     -> Result<SMatrix<f64, 6, 6>> {
-                        match (diag, full) {
-                            (Some(_), Some(_)) => Err(invalid(
-                                &item,
-                                format!("give `{k}` or `{k}_matrix`, not both"),
-                            )),
-                            (Some(d), None) => Ok(SMatrix::from_diagonal(&SVector::from(six(d)))),
-                            (None, Some(m)) => Ok(SMatrix::from_fn(|r, c| m[r][c])),
-                            (None, None) => Ok(SMatrix::zeros()),
-                        }
-                    };
-                    ForceElement::Bushing(Bushing {
-                        name: fs.name.clone(),
-                        i,
-                        j,
-                        stiffness: mat(&fs.stiffness, &fs.stiffness_matrix, "stiffness")?,
-                        damping: mat(&fs.damping, &fs.damping_matrix, "damping")?,
-                        neutral: fs.neutral.map(SVector::from),
-                    })
-                }
-                "force" | "torque" => {
-                    for (k, p) in [
-                        ("i", fs.i.is_some()),
-                        ("j", fs.j.is_some()),
-                        ("stiffness", fs.stiffness.is_some()),
-                        ("damping", fs.damping.is_some()),
-                        ("stiffness_matrix", fs.stiffness_matrix.is_some()),
-                        ("damping_matrix", fs.damping_matrix.is_some()),
-                        ("free_length", fs.free_length.is_some()),
-                        ("neutral", fs.neutral.is_some()),
-                    ] {
-                        no_key(p, &item, k, &fs.kind)?;
-                    }
-                    let m = fs
-                        .marker
-                        .as_ref()
-                        .ok_or_else(|| invalid(&item, "needs `marker`"))?;
-                    let marker = b.marker_in(m, &ctx)?;
-                    let dir = unit_dir(
-                        fs.direction
-                            .ok_or_else(|| invalid(&item, "needs `direction`"))?,
-                        &item,
-                        "direction",
-                    )?;
-                    let frame = match fs.frame.as_deref().unwrap_or("world") {
-                        "world" => LoadFrame::World,
-                        "marker" => LoadFrame::Marker,
-                        o => {
-                            return Err(invalid(
-                                &item,
-                                format!("frame must be `world` or `marker`, got `{o}`"),
-                            ));
-                        }
-                    };
-                    let sig = signal(
-                        fs.signal
-                            .as_ref()
-                            .ok_or_else(|| invalid(&item, "needs `signal`"))?,
-                        &item,
-                    )?;
-                    ForceElement::Load(PointLoad {
-                        name: fs.name.clone(),
-                        marker,
-                        direction: dir,
-                        torque: fs.kind == "torque",
-                        frame,
-                        signal: sig,
-                    })
-                }
-                other => {
-                    return Err(invalid(
-                        item,
-                        format!(
-                            "unknown force type `{other}` (spring_damper, bushing, force, torque)"
-                        ),
-                    ));
-                }
-            };
-            b.add_force(el)?;
+            add_force_spec(&mut b, fs)?;
         }
         for cs in &self.contacts {
-            let item = format!("contact `{}`", cs.name);
-            let ctx = format!(" in contact `{}`", cs.name);
-            let shape = match cs.shape.as_str() {
-                "sphere" => {
-                    no_key(cs.length.is_some(), &item, "length", "sphere")?;
-                    ContactShape::Sphere { radius: cs.radius }
-                }
-                "cylinder" => ContactShape::Cylinder {
-                    radius: cs.radius,
-                    length: cs
-                        .length
-                        .ok_or_else(|| invalid(&item, "a cylinder needs `length`"))?,
-                },
-                o => {
-                    return Err(invalid(
-                        item,
-                        format!("unknown contact shape `{o}` (sphere, cylinder)"),
-                    ));
-                }
-            };
-            b.add_contact(Contact {
-                name: cs.name.clone(),
-                handle: b.marker_in(&cs.handle, &ctx)?,
-                handle_radius: cs.handle_radius,
-                handle_length: cs.handle_length,
-                other: b.marker_in(&cs.other, &ctx)?,
-                shape,
-                law: ContactLaw {
-                    stiffness: cs.stiffness,
-                    exponent: cs.exponent,
-                    damping: cs.damping,
-                    penetration_depth: cs.penetration_depth,
-                },
-            })?;
+            add_contact_spec(&mut b, cs)?;
         }
         b.build()
     }
+}
+
+/// Adds one body: its placement, and its kind with the keys that kind accepts.
+fn add_body_spec(
+    b: &mut SystemBuilder,
+    bs: &BodySpec,
+    base_dir: &Path,
+    flex: &mut dyn FlexSource,
+) -> Result<()> {
+    let item = format!("body `{}`", bs.name);
+    let rot = match &bs.rotation {
+        Some(r) => r.matrix(&item)?,
+        None => Matrix3::identity(),
+    };
+    let pos = Vector3::from(bs.position.unwrap_or([0.0; 3]));
+    if !pos.iter().all(|x| x.is_finite()) {
+        return Err(invalid(
+            &item,
+            format!("`position` must be finite (m), got {:?}", pos.as_slice()),
+        ));
+    }
+    let placement =
+        Isometry3::from_parts(Translation3::from(pos), UnitQuaternion::from_matrix(&rot));
+    let kind = match bs.kind.as_str() {
+        "rigid" => {
+            no_key(bs.mfb.is_some(), &item, "mfb", "rigid")?;
+            no_key(bs.reduction.is_some(), &item, "reduction", "rigid")?;
+            no_key(bs.cache.is_some(), &item, "cache", "rigid")?;
+            no_key(bs.damping_ratio.is_some(), &item, "damping_ratio", "rigid")?;
+            no_key(bs.loss_factor.is_some(), &item, "loss_factor", "rigid")?;
+            let com = Vector3::from(bs.com.unwrap_or([0.0; 3]));
+            let mp = if let Some(sh) = &bs.shape {
+                if bs.mass.is_some() || bs.inertia.is_some() || bs.inertia_matrix.is_some() {
+                    return Err(invalid(
+                        &item,
+                        "give either `shape` + `density` or `mass` + `inertia`, not both",
+                    ));
+                }
+                let shape = shape(sh, &item)?;
+                let density = bs
+                    .density
+                    .ok_or_else(|| invalid(&item, "`shape` needs `density` (kg/m^3)"))?;
+                let mut mp = shape.mass_properties(density, &item)?;
+                mp.com = com;
+                mp
+            } else {
+                no_key(
+                    bs.density.is_some(),
+                    &item,
+                    "density",
+                    "rigid without shape",
+                )?;
+                let mass = bs.mass.ok_or_else(|| {
+                    invalid(
+                        &item,
+                        "a rigid body needs `mass` and `inertia` (or `shape` and `density`)",
+                    )
+                })?;
+                let inertia = match (bs.inertia, bs.inertia_matrix) {
+                    (Some(d), None) => Matrix3::from_diagonal(&Vector3::from(d)),
+                    (None, Some(m)) => Matrix3::from_fn(|i, j| m[i][j]),
+                    (None, None) => {
+                        return Err(invalid(
+                            &item,
+                            "a rigid body needs `inertia` or `inertia_matrix` (kg*m^2)",
+                        ));
+                    }
+                    _ => {
+                        return Err(invalid(
+                            &item,
+                            "give `inertia` or `inertia_matrix`, not both",
+                        ));
+                    }
+                };
+                MassProperties { mass, com, inertia }
+            };
+            BodyKind::Rigid(mp)
+        }
+        "massless" => {
+            for (k, p) in [
+                ("mass", bs.mass.is_some()),
+                (
+                    "inertia",
+                    bs.inertia.is_some() || bs.inertia_matrix.is_some(),
+                ),
+                ("shape", bs.shape.is_some()),
+                ("density", bs.density.is_some()),
+                ("com", bs.com.is_some()),
+                ("mfb", bs.mfb.is_some()),
+                ("reduction", bs.reduction.is_some()),
+                ("damping_ratio", bs.damping_ratio.is_some()),
+                ("loss_factor", bs.loss_factor.is_some()),
+            ] {
+                no_key(p, &item, k, "massless")?;
+            }
+            BodyKind::Massless
+        }
+        "flexible" => {
+            for (k, p) in [
+                ("mass", bs.mass.is_some()),
+                (
+                    "inertia",
+                    bs.inertia.is_some() || bs.inertia_matrix.is_some(),
+                ),
+                ("shape", bs.shape.is_some()),
+                ("density", bs.density.is_some()),
+                ("com", bs.com.is_some()),
+            ] {
+                no_key(p, &item, k, "flexible")?;
+            }
+            let mut f = (*flex.flexible(bs, base_dir)?).clone();
+            if let Some(z) = bs.damping_ratio {
+                f.zeta = vec![z; f.n_modes()];
+            }
+            if let Some(e) = bs.loss_factor {
+                f.loss_factor = Some(e);
+            }
+            BodyKind::Flexible(Arc::new(f))
+        }
+        other => {
+            return Err(invalid(
+                &item,
+                format!("unknown body type `{other}` (rigid, massless, flexible)"),
+            ));
+        }
+    };
+    b.add_body(Body {
+        name: bs.name.clone(),
+        kind,
+        placement,
+    })?;
+    Ok(())
+}
+
+/// Adds one marker in its body's frame or in the world frame.
+fn add_marker_spec(b: &mut SystemBuilder, ms: &MarkerSpec) -> Result<()> {
+    let item = format!("marker `{}.{}`", ms.body, ms.name);
+    let rot = match &ms.rotation {
+        Some(r) => r.matrix(&item)?,
+        None => Matrix3::identity(),
+    };
+    let p = Vector3::from(ms.position);
+    if !p.iter().all(|x| x.is_finite()) {
+        return Err(invalid(
+            &item,
+            format!("`position` must be finite (m), got {:?}", ms.position),
+        ));
+    }
+    match ms.frame.as_deref().unwrap_or("body") {
+        "body" => b.add_marker(&ms.body, &ms.name, p, rot)?,
+        "world" => b.add_marker_world(&ms.body, &ms.name, p, rot)?,
+        other => {
+            return Err(invalid(
+                item,
+                format!("frame must be `body` or `world`, got `{other}`"),
+            ));
+        }
+    };
+    Ok(())
+}
+
+/// Adds one joint: a preset or a generic lock mask, and its spring-dampers.
+fn add_joint_spec(b: &mut SystemBuilder, js: &JointSpec) -> Result<()> {
+    let ctx = format!(" in joint `{}`", js.name);
+    let (i, j) = (b.marker_in(&js.i, &ctx)?, b.marker_in(&js.j, &ctx)?);
+    let item = format!("joint `{}`", js.name);
+    let mut joint = if js.kind == "generic" {
+        let free = js
+            .free
+            .as_ref()
+            .ok_or_else(|| invalid(&item, "a generic joint needs `free` (list of axes)"))?;
+        let mut locked = [true; 6];
+        for a in free {
+            let ax = Axis::from_name(a).ok_or_else(|| {
+                invalid(&item, format!("unknown axis `{a}` (x, y, z, rx, ry, rz)"))
+            })?;
+            if !locked[ax.index()] {
+                return Err(invalid(
+                    &item,
+                    format!("axis `{a}` is listed twice in `free`"),
+                ));
+            }
+            locked[ax.index()] = false;
+        }
+        Joint::generic(&js.name, i, j, locked)
+    } else {
+        no_key(js.free.is_some(), &item, "free", &js.kind)?;
+        Joint::by_kind(&js.kind, &js.name, i, j).ok_or_else(|| {
+                invalid(&item, format!("unknown joint type `{}` (fixed, revolute, universal, prismatic, spherical, generic)", js.kind))
+            })?
+    };
+    for s in &js.springs {
+        let axis = Axis::from_name(&s.axis)
+            .ok_or_else(|| invalid(&item, format!("unknown axis `{}`", s.axis)))?;
+        joint = joint.with_spring(JointSpring {
+            axis,
+            stiffness: s.stiffness,
+            damping: s.damping,
+            neutral: s.neutral,
+        })?;
+    }
+    b.add_joint(joint)?;
+    Ok(())
+}
+
+/// Adds one force element with the keys its type accepts.
+fn add_force_spec(b: &mut SystemBuilder, fs: &ForceSpec) -> Result<()> {
+    let item = format!("force `{}`", fs.name);
+    let ctx = format!(" in force `{}`", fs.name);
+    let pair = |b: &SystemBuilder| -> Result<_> {
+        let i =
+            fs.i.as_ref()
+                .ok_or_else(|| invalid(&item, format!("type `{}` needs `i`", fs.kind)))?;
+        let j =
+            fs.j.as_ref()
+                .ok_or_else(|| invalid(&item, format!("type `{}` needs `j`", fs.kind)))?;
+        Ok((b.marker_in(i, &ctx)?, b.marker_in(j, &ctx)?))
+    };
+    let el = match fs.kind.as_str() {
+        "spring_damper" => {
+            for (k, p) in [
+                ("stiffness_matrix", fs.stiffness_matrix.is_some()),
+                ("damping_matrix", fs.damping_matrix.is_some()),
+                ("neutral", fs.neutral.is_some()),
+                ("marker", fs.marker.is_some()),
+                ("direction", fs.direction.is_some()),
+                ("signal", fs.signal.is_some()),
+                ("frame", fs.frame.is_some()),
+            ] {
+                no_key(p, &item, k, "spring_damper")?;
+            }
+            let (i, j) = pair(&b)?;
+            let one = |v: &Option<OneOrSix>, k: &str| -> Result<f64> {
+                match v {
+                    None => Ok(0.0),
+                    Some(OneOrSix::One(x)) => Ok(*x),
+                    Some(_) => Err(invalid(
+                        &item,
+                        format!("`{k}` of a spring_damper is one number"),
+                    )),
+                }
+            };
+            ForceElement::SpringDamper(SpringDamper {
+                name: fs.name.clone(),
+                i,
+                j,
+                stiffness: one(&fs.stiffness, "stiffness")?,
+                damping: one(&fs.damping, "damping")?,
+                free_length: fs.free_length,
+            })
+        }
+        "bushing" => {
+            for (k, p) in [
+                ("free_length", fs.free_length.is_some()),
+                ("marker", fs.marker.is_some()),
+                ("direction", fs.direction.is_some()),
+                ("signal", fs.signal.is_some()),
+                ("frame", fs.frame.is_some()),
+            ] {
+                no_key(p, &item, k, "bushing")?;
+            }
+            let (i, j) = pair(&b)?;
+            let mat = |diag: &Option<OneOrSix>,
+                       full: &Option<[[f64; 6]; 6]>,
+                       k: &str|
+             -> Result<SMatrix<f64, 6, 6>> {
+                match (diag, full) {
+                    (Some(_), Some(_)) => Err(invalid(
+                        &item,
+                        format!("give `{k}` or `{k}_matrix`, not both"),
+                    )),
+                    (Some(d), None) => Ok(SMatrix::from_diagonal(&SVector::from(six(d)))),
+                    (None, Some(m)) => Ok(SMatrix::from_fn(|r, c| m[r][c])),
+                    (None, None) => Ok(SMatrix::zeros()),
+                }
+            };
+            ForceElement::Bushing(Bushing {
+                name: fs.name.clone(),
+                i,
+                j,
+                stiffness: mat(&fs.stiffness, &fs.stiffness_matrix, "stiffness")?,
+                damping: mat(&fs.damping, &fs.damping_matrix, "damping")?,
+                neutral: fs.neutral.map(SVector::from),
+            })
+        }
+        "force" | "torque" => {
+            for (k, p) in [
+                ("i", fs.i.is_some()),
+                ("j", fs.j.is_some()),
+                ("stiffness", fs.stiffness.is_some()),
+                ("damping", fs.damping.is_some()),
+                ("stiffness_matrix", fs.stiffness_matrix.is_some()),
+                ("damping_matrix", fs.damping_matrix.is_some()),
+                ("free_length", fs.free_length.is_some()),
+                ("neutral", fs.neutral.is_some()),
+            ] {
+                no_key(p, &item, k, &fs.kind)?;
+            }
+            let m = fs
+                .marker
+                .as_ref()
+                .ok_or_else(|| invalid(&item, "needs `marker`"))?;
+            let marker = b.marker_in(m, &ctx)?;
+            let dir = unit_dir(
+                fs.direction
+                    .ok_or_else(|| invalid(&item, "needs `direction`"))?,
+                &item,
+                "direction",
+            )?;
+            let frame = match fs.frame.as_deref().unwrap_or("world") {
+                "world" => LoadFrame::World,
+                "marker" => LoadFrame::Marker,
+                o => {
+                    return Err(invalid(
+                        &item,
+                        format!("frame must be `world` or `marker`, got `{o}`"),
+                    ));
+                }
+            };
+            let sig = signal(
+                fs.signal
+                    .as_ref()
+                    .ok_or_else(|| invalid(&item, "needs `signal`"))?,
+                &item,
+            )?;
+            ForceElement::Load(PointLoad {
+                name: fs.name.clone(),
+                marker,
+                direction: dir,
+                torque: fs.kind == "torque",
+                frame,
+                signal: sig,
+            })
+        }
+        other => {
+            return Err(invalid(
+                item,
+                format!("unknown force type `{other}` (spring_damper, bushing, force, torque)"),
+            ));
+        }
+    };
+    b.add_force(el)?;
+    Ok(())
+}
+
+/// Adds one contact of a shape with the handle cylinder.
+fn add_contact_spec(b: &mut SystemBuilder, cs: &ContactSpec) -> Result<()> {
+    let item = format!("contact `{}`", cs.name);
+    let ctx = format!(" in contact `{}`", cs.name);
+    let shape = match cs.shape.as_str() {
+        "sphere" => {
+            no_key(cs.length.is_some(), &item, "length", "sphere")?;
+            ContactShape::Sphere { radius: cs.radius }
+        }
+        "cylinder" => ContactShape::Cylinder {
+            radius: cs.radius,
+            length: cs
+                .length
+                .ok_or_else(|| invalid(&item, "a cylinder needs `length`"))?,
+        },
+        o => {
+            return Err(invalid(
+                item,
+                format!("unknown contact shape `{o}` (sphere, cylinder)"),
+            ));
+        }
+    };
+    b.add_contact(Contact {
+        name: cs.name.clone(),
+        handle: b.marker_in(&cs.handle, &ctx)?,
+        handle_radius: cs.handle_radius,
+        handle_length: cs.handle_length,
+        other: b.marker_in(&cs.other, &ctx)?,
+        shape,
+        law: ContactLaw {
+            stiffness: cs.stiffness,
+            exponent: cs.exponent,
+            damping: cs.damping,
+            penetration_depth: cs.penetration_depth,
+        },
+    })?;
+    Ok(())
 }
 
 fn shape(s: &ShapeSpec, item: &str) -> Result<Shape> {

@@ -18,11 +18,13 @@ use serde_json::{Value, json};
 use super::frf::{FrfOptions, FrfQuantity, Probe, frf, frf_dense};
 use super::integrate::{FlexInertia, IntegratorOptions, OutputKind, TransientOutput, integrate};
 use super::joints::Axis;
-use super::linearise::linearise;
-use super::model::{FileFlexSource, FlexSource, ModelFile, OutputSpec, ProbeSpec, read_model};
+use super::linearise::{LinearModel, linearise};
+use super::model::{
+    FileFlexSource, FlexSource, ModalSpec, ModelFile, OutputSpec, ProbeSpec, read_model,
+};
 use super::modes::modes;
 use super::statics::{StaticOptions, StaticResult, solve_statics};
-use super::system::System;
+use super::system::{State, System};
 use super::{MbsError, Result, invalid};
 
 fn probe(sys: &System, p: &ProbeSpec, what: &str) -> Result<Probe> {
@@ -196,14 +198,90 @@ pub fn run_model(
     let sys = model.build(base_dir, flex)?;
     timings.insert("build".into(), json!(t.elapsed().as_secs_f64()));
     // Validate everything that names things before any long computation.
-    let frf_spec = match &model.frf {
+    let frf_spec = frf_request(&sys, model)?;
+    let tr_spec = transient_request(&sys, model)?;
+    std::fs::create_dir_all(out_dir).map_err(|source| MbsError::Io {
+        path: out_dir.to_path_buf(),
+        source,
+    })?;
+    let mut analyses = Vec::new();
+    let mut summary = serde_json::Map::new();
+    summary.insert("model".into(), json!(model.model.name));
+    summary.insert("bodies".into(), json!(sys.bodies.len() - 1));
+    summary.insert("dofs".into(), json!(sys.n_dofs()));
+    summary.insert("coordinates".into(), json!(sys.n_coordinates()));
+    summary.insert("modal_coordinates".into(), json!(sys.n_modal()));
+    summary.insert("constraints".into(), json!(sys.n_constraints()));
+    summary.insert("redundant_constraints".into(), json!(sys.redundant));
+    let need_statics = model.statics.is_some()
+        || frf_spec.is_some()
+        || model.modal.is_some()
+        || tr_spec.as_ref().is_some_and(|t| t.1);
+    let mut eq: Option<StaticResult> = None;
+    if need_statics {
+        let (r, v) = run_statics(&sys, model, &mut timings)?;
+        summary.insert("statics".into(), v);
+        analyses.push("statics");
+        eq = Some(r);
+    }
+    let lin = if frf_spec.is_some() || model.modal.is_some() {
+        let t = Instant::now();
+        let l = linearise(&sys, eq.as_ref().expect("statics ran"))?;
+        timings.insert("linearise".into(), json!(t.elapsed().as_secs_f64()));
+        Some(l)
+    } else {
+        None
+    };
+    if let Some(ms) = &model.modal {
+        let lin = lin.as_ref().expect("linearised");
+        summary.insert("modes".into(), run_modal(&sys, lin, ms, &mut timings)?);
+        analyses.push("modal");
+    }
+    if let Some((q, opts, dense)) = &frf_spec {
+        let lin = lin.as_ref().expect("linearised");
+        let v = run_frf(
+            &sys,
+            lin,
+            (*q, opts, *dense),
+            &model.model.name,
+            out_dir,
+            &mut timings,
+        )?;
+        summary.insert("frf".into(), v);
+        analyses.push("frf");
+    }
+    if let Some((outs, start_eq, opts)) = &tr_spec {
+        let start = if *start_eq {
+            eq.as_ref().expect("statics ran").state.clone()
+        } else {
+            sys.initial_state()
+        };
+        let v = run_transient(&sys, &start, outs, opts, out_dir, &mut timings)?;
+        summary.insert("transient".into(), v);
+        analyses.push("transient");
+    }
+    summary.insert("analysis".into(), json!(analyses));
+    summary.insert("timings_s".into(), Value::Object(timings));
+    let v = Value::Object(summary);
+    let text = serde_json::to_string_pretty(&v).expect("json");
+    crate::io::write_string_atomic(&out_dir.join("summary.json"), &(text + "\n"))?;
+    Ok(v)
+}
+
+/// Stage times of a run (s), by stage name.
+type Timings = serde_json::Map<String, Value>;
+
+/// What `[frf]` asks for: the quantity, the probes and frequencies, and whether by the dense
+/// solve; checked against the system before any analysis runs.
+fn frf_request(sys: &System, model: &ModelFile) -> Result<Option<(FrfQuantity, FrfOptions, bool)>> {
+    Ok(match &model.frf {
         Some(f) => {
             let q = FrfQuantity::from_name(&f.quantity).ok_or_else(|| {
                 invalid("frf", format!("unknown quantity `{}` (receptance, mobility, accelerance, impedance, apparent_mass, apparent_stiffness)", f.quantity))
             })?;
-            let input = probe(&sys, &f.input, "input")?;
+            let input = probe(sys, &f.input, "input")?;
             let output = match &f.output {
-                Some(o) => probe(&sys, o, "output")?,
+                Some(o) => probe(sys, o, "output")?,
                 None => input.clone(),
             };
             let dense = match f.method.as_deref().unwrap_or("condensed") {
@@ -227,10 +305,18 @@ pub fn run_model(
             ))
         }
         None => None,
-    };
-    let tr_spec = match &model.transient {
+    })
+}
+
+/// What `[transient]` asks for: the outputs, whether to start from the equilibrium, and the
+/// integrator's options; checked before any analysis runs.
+fn transient_request(
+    sys: &System,
+    model: &ModelFile,
+) -> Result<Option<(Vec<TransientOutput>, bool, IntegratorOptions)>> {
+    Ok(match &model.transient {
         Some(tr) => {
-            let outs = outputs(&sys, &tr.outputs)?;
+            let outs = outputs(sys, &tr.outputs)?;
             let start_eq = match tr.start.as_deref().unwrap_or("initial") {
                 "initial" => false,
                 "equilibrium" => true,
@@ -263,190 +349,170 @@ pub fn run_model(
             Some((outs, start_eq, opts))
         }
         None => None,
+    })
+}
+
+/// Static equilibrium and its summary: residual, iterations, contacts, joint coordinates.
+fn run_statics(
+    sys: &System,
+    model: &ModelFile,
+    timings: &mut Timings,
+) -> Result<(StaticResult, Value)> {
+    let so = match &model.statics {
+        Some(s) => StaticOptions {
+            tolerance: s.tolerance,
+            max_iterations: s.max_iterations,
+        },
+        None => StaticOptions::default(),
     };
-    std::fs::create_dir_all(out_dir).map_err(|source| MbsError::Io {
-        path: out_dir.to_path_buf(),
-        source,
-    })?;
-    let mut analyses = Vec::new();
-    let mut summary = serde_json::Map::new();
-    summary.insert("model".into(), json!(model.model.name));
-    summary.insert("bodies".into(), json!(sys.bodies.len() - 1));
-    summary.insert("dofs".into(), json!(sys.n_dofs()));
-    summary.insert("coordinates".into(), json!(sys.n_coordinates()));
-    summary.insert("modal_coordinates".into(), json!(sys.n_modal()));
-    summary.insert("constraints".into(), json!(sys.n_constraints()));
-    summary.insert("redundant_constraints".into(), json!(sys.redundant));
-    let need_statics = model.statics.is_some()
-        || frf_spec.is_some()
-        || model.modal.is_some()
-        || tr_spec.as_ref().is_some_and(|t| t.1);
-    let mut eq: Option<StaticResult> = None;
-    if need_statics {
-        let so = match &model.statics {
-            Some(s) => StaticOptions {
-                tolerance: s.tolerance,
-                max_iterations: s.max_iterations,
-            },
-            None => StaticOptions::default(),
-        };
-        let t = Instant::now();
-        let r = solve_statics(&sys, &so)?;
-        timings.insert("statics".into(), json!(t.elapsed().as_secs_f64()));
-        let contacts: Vec<Value> = sys
-            .contact_states(&r.state)
-            .iter()
-            .zip(&sys.contacts)
-            .map(|(s, c)| json!({"name": c.name, "penetration_m": s.penetration, "force_n": s.force}))
-            .collect();
-        // The six relative coordinates of every joint at the equilibrium (m, rad): where the
-        // preload has put the joints, e.g. the finger's flexion angles.
-        let joints: serde_json::Map<String, Value> = sys
-            .joints
-            .iter()
-            .enumerate()
-            .map(|(ji, j)| {
-                let s = sys.joint_relative(&r.state, ji).s;
-                let axes: serde_json::Map<String, Value> = Axis::ALL
-                    .iter()
-                    .map(|a| (a.name().to_string(), json!(s[a.index()])))
-                    .collect();
-                (j.name.clone(), Value::Object(axes))
-            })
-            .collect();
-        summary.insert(
-            "statics".into(),
-            json!({
-                "residual": r.residual,
-                "iterations": r.iterations,
-                "constraint_violation": r.constraint_violation,
-                "contacts": contacts,
-                "joint_coordinates": joints,
-            }),
-        );
-        analyses.push("statics");
-        eq = Some(r);
+    let t = Instant::now();
+    let r = solve_statics(sys, &so)?;
+    timings.insert("statics".into(), json!(t.elapsed().as_secs_f64()));
+    let contacts: Vec<Value> = sys
+        .contact_states(&r.state)
+        .iter()
+        .zip(&sys.contacts)
+        .map(|(s, c)| json!({"name": c.name, "penetration_m": s.penetration, "force_n": s.force}))
+        .collect();
+    // The six relative coordinates of every joint at the equilibrium (m, rad): where the
+    // preload has put the joints, e.g. the finger's flexion angles.
+    let joints: serde_json::Map<String, Value> = sys
+        .joints
+        .iter()
+        .enumerate()
+        .map(|(ji, j)| {
+            let s = sys.joint_relative(&r.state, ji).s;
+            let axes: serde_json::Map<String, Value> = Axis::ALL
+                .iter()
+                .map(|a| (a.name().to_string(), json!(s[a.index()])))
+                .collect();
+            (j.name.clone(), Value::Object(axes))
+        })
+        .collect();
+    let v = json!({
+        "residual": r.residual,
+        "iterations": r.iterations,
+        "constraint_violation": r.constraint_violation,
+        "contacts": contacts,
+        "joint_coordinates": joints,
+    });
+    Ok((r, v))
+}
+
+/// Undamped (and, where defined, damped) modes and their summary.
+fn run_modal(
+    sys: &System,
+    lin: &LinearModel,
+    ms: &ModalSpec,
+    timings: &mut Timings,
+) -> Result<Value> {
+    let t = Instant::now();
+    let md = modes(sys, lin)?;
+    timings.insert("modal".into(), json!(t.elapsed().as_secs_f64()));
+    let n = ms.count.unwrap_or(usize::MAX).min(md.frequencies_hz.len());
+    let mut m = json!({
+        "frequencies_hz": &md.frequencies_hz[..n],
+        "massless_directions": md.massless,
+    });
+    if let Some(d) = &md.damped {
+        let k = n.min(d.len());
+        m["damped_frequencies_hz"] =
+            json!(d[..k].iter().map(|x| x.frequency_hz).collect::<Vec<_>>());
+        m["damping_ratios"] = json!(d[..k].iter().map(|x| x.damping_ratio).collect::<Vec<_>>());
     }
-    let lin = if frf_spec.is_some() || model.modal.is_some() {
-        let t = Instant::now();
-        let l = linearise(&sys, eq.as_ref().expect("statics ran"))?;
-        timings.insert("linearise".into(), json!(t.elapsed().as_secs_f64()));
-        Some(l)
+    Ok(m)
+}
+
+/// The frequency response: `frf.csv`, `frf.svg` and its summary; never writes a non-finite row.
+fn run_frf(
+    sys: &System,
+    lin: &LinearModel,
+    (q, opts, dense): (FrfQuantity, &FrfOptions, bool),
+    model_name: &str,
+    out_dir: &Path,
+    timings: &mut Timings,
+) -> Result<Value> {
+    let t = Instant::now();
+    let r = if dense {
+        frf_dense(sys, lin, opts)?
     } else {
-        None
+        frf(sys, lin, opts)?
     };
-    if let Some(ms) = &model.modal {
-        let t = Instant::now();
-        let md = modes(&sys, lin.as_ref().expect("linearised"))?;
-        timings.insert("modal".into(), json!(t.elapsed().as_secs_f64()));
-        let n = ms.count.unwrap_or(usize::MAX).min(md.frequencies_hz.len());
-        let mut m = json!({
-            "frequencies_hz": &md.frequencies_hz[..n],
-            "massless_directions": md.massless,
-        });
-        if let Some(d) = &md.damped {
-            let k = n.min(d.len());
-            m["damped_frequencies_hz"] =
-                json!(d[..k].iter().map(|x| x.frequency_hz).collect::<Vec<_>>());
-            m["damping_ratios"] = json!(d[..k].iter().map(|x| x.damping_ratio).collect::<Vec<_>>());
-        }
-        summary.insert("modes".into(), m);
-        analyses.push("modal");
+    timings.insert("frf".into(), json!(t.elapsed().as_secs_f64()));
+    let vals = r.quantity(q);
+    // Never write NaN or ∞ rows: a singular response (e.g. an impedance at a point that
+    // cannot move) is an error naming the first frequency where it happens.
+    if let Some((f, v)) = r
+        .freqs_hz
+        .iter()
+        .zip(&vals)
+        .find(|(_, v)| !(v.re.is_finite() && v.im.is_finite()))
+    {
+        return Err(MbsError::Numerical(format!(
+            "frf: the {} at {f} Hz is not finite ({} + {}i); nothing written",
+            q.name(),
+            v.re,
+            v.im
+        )));
     }
-    if let Some((q, opts, dense)) = &frf_spec {
-        let t = Instant::now();
-        let lin = lin.as_ref().expect("linearised");
-        let r = if *dense {
-            frf_dense(&sys, lin, opts)?
-        } else {
-            frf(&sys, lin, opts)?
-        };
-        timings.insert("frf".into(), json!(t.elapsed().as_secs_f64()));
-        let vals = r.quantity(*q);
-        // Never write NaN or ∞ rows: a singular response (e.g. an impedance at a point that
-        // cannot move) is an error naming the first frequency where it happens.
-        if let Some((f, v)) = r
-            .freqs_hz
-            .iter()
-            .zip(&vals)
-            .find(|(_, v)| !(v.re.is_finite() && v.im.is_finite()))
-        {
-            return Err(MbsError::Numerical(format!(
-                "frf: the {} at {f} Hz is not finite ({} + {}i); nothing written",
-                q.name(),
-                v.re,
-                v.im
-            )));
+    let csv = out_dir.join("frf.csv");
+    crate::io::write_atomic(&csv, |w| {
+        writeln!(w, "freq_hz,re,im")?;
+        for (f, v) in r.freqs_hz.iter().zip(&vals) {
+            writeln!(w, "{f},{},{}", v.re, v.im)?;
         }
-        let csv = out_dir.join("frf.csv");
-        crate::io::write_atomic(&csv, |w| {
-            writeln!(w, "freq_hz,re,im")?;
-            for (f, v) in r.freqs_hz.iter().zip(&vals) {
-                writeln!(w, "{f},{},{}", v.re, v.im)?;
-            }
-            Ok(())
-        })?;
-        let title = format!("{} — {}", model.model.name, q.name());
-        crate::biodyn::plot::plot_complex_svg(
-            &out_dir.join("frf.svg"),
-            &title,
-            q.unit(),
-            &[(q.name(), &r.freqs_hz, &vals)],
-        )
+        Ok(())
+    })?;
+    let title = format!("{} — {}", model_name, q.name());
+    crate::biodyn::plot::plot_complex_svg(
+        &out_dir.join("frf.svg"),
+        &title,
+        q.unit(),
+        &[(q.name(), &r.freqs_hz, &vals)],
+    )
+    .map_err(|e| MbsError::InvalidInput(e.to_string()))?;
+    Ok(json!({
+        "quantity": q.name(),
+        "unit": q.unit(),
+        "points": r.freqs_hz.len(),
+        "method": if dense { "dense" } else { "condensed" },
+        "files": ["frf.csv", "frf.svg"],
+    }))
+}
+
+/// Time integration from `start`: `transient.csv` and its summary.
+fn run_transient(
+    sys: &System,
+    start: &State,
+    outs: &[TransientOutput],
+    opts: &IntegratorOptions,
+    out_dir: &Path,
+    timings: &mut Timings,
+) -> Result<Value> {
+    let tr = integrate(sys, start, opts, outs)?;
+    timings.insert("transient".into(), json!(tr.wall_s));
+    let mut names = vec!["t_s"];
+    names.extend(tr.names.iter().map(|s| s.as_str()));
+    let mut cols: Vec<&[f64]> = vec![&tr.t];
+    cols.extend(tr.columns.iter().map(|c| c.as_slice()));
+    crate::biodyn::csvio::write_signals_csv(&out_dir.join("transient.csv"), &names, &cols)
         .map_err(|e| MbsError::InvalidInput(e.to_string()))?;
-        summary.insert(
-            "frf".into(),
-            json!({
-                "quantity": q.name(),
-                "unit": q.unit(),
-                "points": r.freqs_hz.len(),
-                "method": if *dense { "dense" } else { "condensed" },
-                "files": ["frf.csv", "frf.svg"],
-            }),
-        );
-        analyses.push("frf");
-    }
-    if let Some((outs, start_eq, opts)) = &tr_spec {
-        let start = if *start_eq {
-            eq.as_ref().expect("statics ran").state.clone()
-        } else {
-            sys.initial_state()
-        };
-        let tr = integrate(&sys, &start, opts, outs)?;
-        timings.insert("transient".into(), json!(tr.wall_s));
-        let mut names = vec!["t_s"];
-        names.extend(tr.names.iter().map(|s| s.as_str()));
-        let mut cols: Vec<&[f64]> = vec![&tr.t];
-        cols.extend(tr.columns.iter().map(|c| c.as_slice()));
-        crate::biodyn::csvio::write_signals_csv(&out_dir.join("transient.csv"), &names, &cols)
-            .map_err(|e| MbsError::InvalidInput(e.to_string()))?;
-        let loss = sys
-            .flex
-            .iter()
-            .any(|f| f.data.loss_factor.is_some_and(|e| e > 0.0));
-        summary.insert(
-            "transient".into(),
-            json!({
-                "steps": tr.steps,
-                "step_s": opts.step_s,
-                "flexible_inertia": match opts.flexible_inertia {
-                    FlexInertia::Full => "full",
-                    FlexInertia::Partial => "partial",
-                },
-                "notes": tr.notes,
-                "newton_iterations": tr.newton_iterations,
-                "max_constraint_violation": tr.max_constraint_violation,
-                "real_time_factor": tr.wall_s / opts.duration_s,
-                "loss_factor_ignored": loss,
-                "file": "transient.csv",
-            }),
-        );
-        analyses.push("transient");
-    }
-    summary.insert("analysis".into(), json!(analyses));
-    summary.insert("timings_s".into(), Value::Object(timings));
-    let v = Value::Object(summary);
-    let text = serde_json::to_string_pretty(&v).expect("json");
-    crate::io::write_string_atomic(&out_dir.join("summary.json"), &(text + "\n"))?;
-    Ok(v)
+    let loss = sys
+        .flex
+        .iter()
+        .any(|f| f.data.loss_factor.is_some_and(|e| e > 0.0));
+    Ok(json!({
+        "steps": tr.steps,
+        "step_s": opts.step_s,
+        "flexible_inertia": match opts.flexible_inertia {
+            FlexInertia::Full => "full",
+            FlexInertia::Partial => "partial",
+        },
+        "notes": tr.notes,
+        "newton_iterations": tr.newton_iterations,
+        "max_constraint_violation": tr.max_constraint_violation,
+        "real_time_factor": tr.wall_s / opts.duration_s,
+        "loss_factor_ignored": loss,
+        "file": "transient.csv",
+    }))
 }
