@@ -1037,7 +1037,7 @@ fn add_force_spec(b: &mut SystemBuilder, fs: &ForceSpec) -> Result<()> {
             ] {
                 no_key(p, &item, k, "spring_damper")?;
             }
-            let (i, j) = pair(&b)?;
+            let (i, j) = pair(b)?;
             let one = |v: &Option<OneOrSix>, k: &str| -> Result<f64> {
                 match v {
                     None => Ok(0.0),
@@ -1067,7 +1067,7 @@ fn add_force_spec(b: &mut SystemBuilder, fs: &ForceSpec) -> Result<()> {
             ] {
                 no_key(p, &item, k, "bushing")?;
             }
-            let (i, j) = pair(&b)?;
+            let (i, j) = pair(b)?;
             let mat = |diag: &Option<OneOrSix>,
                        full: &Option<[[f64; 6]; 6]>,
                        k: &str|
