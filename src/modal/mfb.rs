@@ -718,70 +718,20 @@ fn decode(
     if whole {
         check_extent(file, &h, base, len)?;
     }
-    let inconsistent = |reason: String| MfbError::Inconsistent {
-        file: file.into(),
-        reason,
+    let arrays = Arrays {
+        file,
+        h: &h,
+        data,
+        base,
+        len,
+        verify: opts.verify,
     };
-    let find = |name: &str| h.arrays.iter().find(|a| a.name == name);
-    let raw = |e: &ArrayEntry| -> Result<&[u8], MfbError> {
-        let n = e.shape[0]
-            .checked_mul(e.shape[1])
-            .and_then(|n| n.checked_mul(8));
-        let end = n.and_then(|n| e.offset.checked_add(n));
-        match end {
-            Some(end) if end <= data.len() as u64 => {
-                let s = &data[e.offset as usize..end as usize];
-                if opts.verify && super::build::sha256_hex(s) != e.sha256 {
-                    return Err(MfbError::Checksum {
-                        file: file.into(),
-                        array: e.name.clone(),
-                    });
-                }
-                Ok(s)
-            }
-            _ => Err(MfbError::Truncated {
-                file: file.into(),
-                what: format!("array `{}`", e.name),
-                start: base + e.offset,
-                end: end.map_or(u64::MAX, |x| base + x),
-                len,
-            }),
-        }
-    };
-    let f64s = |name: &str, shape: [u64; 2]| -> Result<Vec<f64>, MfbError> {
-        let e = find(name).ok_or_else(|| inconsistent(format!("array `{name}` is missing")))?;
-        if e.dtype != "f64" || e.shape != shape {
-            return Err(inconsistent(format!(
-                "array `{name}` is {} {:?}, expected f64 {shape:?}",
-                e.dtype, e.shape
-            )));
-        }
-        let s = raw(e)?;
-        Ok(s.chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
-            .collect())
-    };
+    let inconsistent = |reason: String| arrays.inconsistent(reason);
+    let f64s = |name: &str, shape: [u64; 2]| arrays.f64s(name, shape);
+    check_counts(&arrays)?;
     let c = h.counts;
     let nr = c.reduced_dofs;
-    if c.boundary_dofs != 6 * c.interfaces
-        || c.reduced_dofs != c.boundary_dofs + c.modes + c.residual_vectors
-        || h.residual_vectors.map_or(0, |r| r.count as u64) != c.residual_vectors
-        || h.interfaces.len() as u64 != c.interfaces
-        || h.fixed_mode_index.len() as u64 != c.modes
-        || !(c.rigid_modes == 0 || c.rigid_modes == 6)
-    {
-        return Err(inconsistent(format!("counts do not add up: {c:?}")));
-    }
     let nn = c.nodes as usize;
-    for itf in &h.interfaces {
-        if let Some(&bad) = itf.slave_nodes.iter().find(|&&n| n >= nn) {
-            return Err(inconsistent(format!(
-                "interface `{}` names node {bad} of {nn}",
-                itf.name
-            )));
-        }
-    }
-    let to_mat = |v: Vec<f64>, r: usize, cc: usize| Mat::<f64>::from_fn(r, cc, |i, j| v[j * r + i]);
     let nru = nr as usize;
     let m_r = to_mat(f64s("mass_matrix", [nr, nr])?, nru, nru);
     let k_r = to_mat(f64s("stiffness_matrix", [nr, nr])?, nru, nru);
@@ -795,56 +745,9 @@ fn decode(
     let nodes: Vec<[f64; 3]> = (0..nn)
         .map(|i| [xyz[i], xyz[nn + i], xyz[2 * nn + i]])
         .collect();
-    let mesh = match (h.element_order, find("elements")) {
-        (Some(deg), Some(e)) => {
-            let order = ElementOrder::from_degree(deg).map_err(|e| inconsistent(e.to_string()))?;
-            let npe = order.nodes_per_element() as u64;
-            if e.dtype != "u64" || e.shape != [npe, c.elements] {
-                return Err(inconsistent(format!(
-                    "array `elements` has shape {:?}",
-                    e.shape
-                )));
-            }
-            let s = raw(e)?;
-            let elements: Vec<usize> = s
-                .chunks_exact(8)
-                .map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8])) as usize)
-                .collect();
-            if let Some(&bad) = elements.iter().find(|&&n| n >= nn) {
-                return Err(inconsistent(format!("an element names node {bad} of {nn}")));
-            }
-            Some(Arc::new(BodyMesh { order, elements }))
-        }
-        (None, None) => None,
-        _ => {
-            return Err(inconsistent(
-                "element order and connectivity disagree".into(),
-            ));
-        }
-    };
-    let moments = match &h.moments {
-        Some(s) => {
-            let a1 = to_mat(f64s("moments_a1", [3, nr])?, 3, nru);
-            let a2 = to_mat(f64s("moments_a2", [9, nr])?, 9, nru);
-            let a3v = f64s("moments_a3", [nr, 9 * nr])?;
-            let a3 = (0..9)
-                .map(|b| {
-                    let off = b * nru * nru;
-                    Mat::<f64>::from_fn(nru, nru, |i, j| a3v[off + j * nru + i])
-                })
-                .collect();
-            Some(ShapeMoments {
-                w0: s.w0,
-                w1: s.w1,
-                w2: s.w2,
-                a1,
-                a2,
-                a3,
-            })
-        }
-        None => None,
-    };
-    let shapes = match (opts.shapes, find("shapes")) {
+    let mesh = decode_mesh(&arrays)?;
+    let moments = decode_moments(&arrays)?;
+    let shapes = match (opts.shapes, arrays.find("shapes")) {
         (true, Some(_)) => {
             let v = f64s("shapes", [3 * c.nodes, nr])?;
             Some(Shapes {
@@ -882,5 +785,168 @@ fn decode(
         provenance: h.provenance,
         timing: h.timing,
         residuals: h.residuals,
+    })
+}
+
+/// The arrays of a file being read: the index, the bytes after the header, and how to
+/// check them.
+struct Arrays<'a> {
+    file: &'a str,
+    h: &'a MfbHeader,
+    /// The bytes after the JSON header.
+    data: &'a [u8],
+    /// Offset of `data` in the file.
+    base: u64,
+    /// Length of the file (bytes).
+    len: u64,
+    verify: bool,
+}
+
+impl Arrays<'_> {
+    fn inconsistent(&self, reason: String) -> MfbError {
+        MfbError::Inconsistent {
+            file: self.file.into(),
+            reason,
+        }
+    }
+
+    fn find(&self, name: &str) -> Option<&ArrayEntry> {
+        self.h.arrays.iter().find(|a| a.name == name)
+    }
+
+    /// The bytes of an array, checked against the file's length and (with `verify`) its
+    /// SHA-256.
+    fn raw(&self, e: &ArrayEntry) -> Result<&[u8], MfbError> {
+        let n = e.shape[0]
+            .checked_mul(e.shape[1])
+            .and_then(|n| n.checked_mul(8));
+        let end = n.and_then(|n| e.offset.checked_add(n));
+        match end {
+            Some(end) if end <= self.data.len() as u64 => {
+                let s = &self.data[e.offset as usize..end as usize];
+                if self.verify && super::build::sha256_hex(s) != e.sha256 {
+                    return Err(MfbError::Checksum {
+                        file: self.file.into(),
+                        array: e.name.clone(),
+                    });
+                }
+                Ok(s)
+            }
+            _ => Err(MfbError::Truncated {
+                file: self.file.into(),
+                what: format!("array `{}`", e.name),
+                start: self.base + e.offset,
+                end: end.map_or(u64::MAX, |x| self.base + x),
+                len: self.len,
+            }),
+        }
+    }
+
+    /// An f64 array of the given shape (column-major values).
+    fn f64s(&self, name: &str, shape: [u64; 2]) -> Result<Vec<f64>, MfbError> {
+        let e = self
+            .find(name)
+            .ok_or_else(|| self.inconsistent(format!("array `{name}` is missing")))?;
+        if e.dtype != "f64" || e.shape != shape {
+            return Err(self.inconsistent(format!(
+                "array `{name}` is {} {:?}, expected f64 {shape:?}",
+                e.dtype, e.shape
+            )));
+        }
+        let s = self.raw(e)?;
+        Ok(s.chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+            .collect())
+    }
+}
+
+/// A column-major `r × c` matrix from its values.
+fn to_mat(v: Vec<f64>, r: usize, c: usize) -> Mat<f64> {
+    Mat::<f64>::from_fn(r, c, |i, j| v[j * r + i])
+}
+
+/// The header's counts must add up and its interfaces name nodes of the file.
+fn check_counts(a: &Arrays<'_>) -> Result<(), MfbError> {
+    let h = a.h;
+    let c = h.counts;
+    if c.boundary_dofs != 6 * c.interfaces
+        || c.reduced_dofs != c.boundary_dofs + c.modes + c.residual_vectors
+        || h.residual_vectors.map_or(0, |r| r.count as u64) != c.residual_vectors
+        || h.interfaces.len() as u64 != c.interfaces
+        || h.fixed_mode_index.len() as u64 != c.modes
+        || !(c.rigid_modes == 0 || c.rigid_modes == 6)
+    {
+        return Err(a.inconsistent(format!("counts do not add up: {c:?}")));
+    }
+    let nn = c.nodes as usize;
+    for itf in &h.interfaces {
+        if let Some(&bad) = itf.slave_nodes.iter().find(|&&n| n >= nn) {
+            return Err(
+                a.inconsistent(format!("interface `{}` names node {bad} of {nn}", itf.name))
+            );
+        }
+    }
+    Ok(())
+}
+
+/// The mesh of the body, if the file holds one (element order and connectivity).
+fn decode_mesh(a: &Arrays<'_>) -> Result<Option<Arc<BodyMesh>>, MfbError> {
+    let (h, nn) = (a.h, a.h.counts.nodes as usize);
+    let c = h.counts;
+    let inconsistent = |reason: String| a.inconsistent(reason);
+    Ok(match (h.element_order, a.find("elements")) {
+        (Some(deg), Some(e)) => {
+            let order = ElementOrder::from_degree(deg).map_err(|e| inconsistent(e.to_string()))?;
+            let npe = order.nodes_per_element() as u64;
+            if e.dtype != "u64" || e.shape != [npe, c.elements] {
+                return Err(inconsistent(format!(
+                    "array `elements` has shape {:?}",
+                    e.shape
+                )));
+            }
+            let s = a.raw(e)?;
+            let elements: Vec<usize> = s
+                .chunks_exact(8)
+                .map(|b| u64::from_le_bytes(b.try_into().unwrap_or([0; 8])) as usize)
+                .collect();
+            if let Some(&bad) = elements.iter().find(|&&n| n >= nn) {
+                return Err(inconsistent(format!("an element names node {bad} of {nn}")));
+            }
+            Some(Arc::new(BodyMesh { order, elements }))
+        }
+        (None, None) => None,
+        _ => {
+            return Err(inconsistent(
+                "element order and connectivity disagree".into(),
+            ));
+        }
+    })
+}
+
+/// The shape moments behind the inertia invariants, if the file holds them.
+fn decode_moments(a: &Arrays<'_>) -> Result<Option<ShapeMoments>, MfbError> {
+    let nr = a.h.counts.reduced_dofs;
+    let nru = nr as usize;
+    Ok(match &a.h.moments {
+        Some(s) => {
+            let a1 = to_mat(a.f64s("moments_a1", [3, nr])?, 3, nru);
+            let a2 = to_mat(a.f64s("moments_a2", [9, nr])?, 9, nru);
+            let a3v = a.f64s("moments_a3", [nr, 9 * nr])?;
+            let a3 = (0..9)
+                .map(|b| {
+                    let off = b * nru * nru;
+                    Mat::<f64>::from_fn(nru, nru, |i, j| a3v[off + j * nru + i])
+                })
+                .collect();
+            Some(ShapeMoments {
+                w0: s.w0,
+                w1: s.w1,
+                w2: s.w2,
+                a1,
+                a2,
+                a3,
+            })
+        }
+        None => None,
     })
 }
