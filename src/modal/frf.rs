@@ -354,20 +354,9 @@ impl FullModel {
             .validate()
             .map_err(|e| FrfError::Damping(e.to_string()))?;
         check_dofs(self.n_interfaces, fixed, dofs)?;
-        let (eta, alpha, beta) = match damping {
-            Damping::LossFactor { eta } => (*eta, 0.0, 0.0),
-            Damping::Rayleigh { alpha, beta } => (0.0, *alpha, *beta),
-            Damping::ConstantRatio { ratio } if *ratio == 0.0 => (0.0, 0.0, 0.0),
-            other => {
-                return Err(FrfError::Damping(format!(
-                    "{} has no full-model counterpart (it is defined per reduced mode); use a structural loss factor (--loss-factor ETA) or Rayleigh damping for the full model",
-                    other.describe()
-                )));
-            }
-        };
+        let coeffs = DampingCoeffs::of(damping)?;
         let (k, m, map) = self.held(fixed)?;
         let rows: Vec<usize> = dofs.iter().map(|&d| map[self.n_interior + d]).collect();
-        let coeffs = DampingCoeffs { eta, alpha, beta };
         let solver = SymmetricSweep::new(&k, &m, coeffs)?;
         // One frequency per rayon task, each factorisation sequential (nested parallelism
         // was measured 5x slower on 2 cores).
@@ -396,14 +385,10 @@ impl FullModel {
         damping: &Damping,
     ) -> Result<Vec<Mat<c64>>, FrfError> {
         check_dofs(self.n_interfaces, fixed, dofs)?;
-        let (eta, alpha, beta) = match damping {
-            Damping::LossFactor { eta } => (*eta, 0.0, 0.0),
-            Damping::Rayleigh { alpha, beta } => (0.0, *alpha, *beta),
-            _ => (0.0, 0.0, 0.0),
-        };
+        let coeffs = DampingCoeffs::of(damping)?;
         let (k, m, map) = self.held(fixed)?;
         let rows: Vec<usize> = dofs.iter().map(|&d| map[self.n_interior + d]).collect();
-        lu_receptance(&k, &m, DampingCoeffs { eta, alpha, beta }, &rows, freqs_hz)
+        lu_receptance(&k, &m, coeffs, &rows, freqs_hz)
     }
 }
 
@@ -416,6 +401,23 @@ struct DampingCoeffs {
 }
 
 impl DampingCoeffs {
+    /// The full model's counterpart of `damping`: a loss factor or Rayleigh damping (or none);
+    /// modal-ratio damping is defined per reduced mode and has none.
+    fn of(damping: &Damping) -> Result<Self, FrfError> {
+        let (eta, alpha, beta) = match damping {
+            Damping::LossFactor { eta } => (*eta, 0.0, 0.0),
+            Damping::Rayleigh { alpha, beta } => (0.0, *alpha, *beta),
+            Damping::ConstantRatio { ratio } if *ratio == 0.0 => (0.0, 0.0, 0.0),
+            other => {
+                return Err(FrfError::Damping(format!(
+                    "{} has no full-model counterpart (it is defined per reduced mode); use a structural loss factor (--loss-factor ETA) or Rayleigh damping for the full model",
+                    other.describe()
+                )));
+            }
+        };
+        Ok(DampingCoeffs { eta, alpha, beta })
+    }
+
     /// Z(ω)'s entry from K's and M's.
     fn entry(&self, w: f64, kk: f64, mm: f64) -> c64 {
         c64::new(
