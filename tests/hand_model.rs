@@ -335,3 +335,90 @@ fn weyl_estimate_matches_the_mode_count_and_an_impossible_reduction_is_refused_a
         "{e}"
     );
 }
+
+/// Population members: the P50 member is the defaults, percentiles follow the normal
+/// quantiles of the file's ANSUR II statistics, a scaled member's finger mass scales with the
+/// volume ratio (length × breadth²), and bad population files are named errors.
+#[test]
+fn population_members_scale_the_geometry_and_bad_files_are_named() {
+    use modalflex::hand::population::{
+        Member, member_params, normal_quantile, percentile_members, read_population,
+    };
+    let p = HandParams::defaults();
+    // Quantiles against tabulated values of the standard normal distribution.
+    for (q, z) in [
+        (0.05, -1.6448536269514722),
+        (0.5, 0.0),
+        (0.975, 1.959963984540054),
+    ] {
+        assert!(
+            (normal_quantile(q) - z).abs() < 1e-8,
+            "{q}: {}",
+            normal_quantile(q)
+        );
+    }
+    let m = percentile_members(&p, &[5.0, 50.0, 95.0]).unwrap();
+    assert_eq!(m[0].name, "P5");
+    // ANSUR II men: P5 hand length 177 mm, P95 210 mm.
+    assert!((m[0].hand_length_m - 0.177).abs() < 5e-4, "{:?}", m[0]);
+    assert!((m[2].hand_length_m - 0.210).abs() < 5e-4, "{:?}", m[2]);
+    assert_eq!(member_params(&p, &m[1]).unwrap().values(), p.values());
+    let dir = tempfile::tempdir().unwrap();
+    let mass = |q: &HandParams| {
+        Rig::Middle
+            .build(q, Variant::Rigid, &layout(dir.path()))
+            .unwrap()
+            .mass_kg
+    };
+    let big = Member {
+        name: "big".into(),
+        hand_length_m: 1.1 * 0.1933,
+        hand_breadth_m: 1.2 * 0.0883,
+    };
+    let q = member_params(&p, &big).unwrap();
+    let ratio = mass(&q) / mass(&p);
+    assert!(
+        (ratio - 1.1 * 1.2 * 1.2).abs() < 1e-12,
+        "mass ratio {ratio}"
+    );
+    assert!(
+        (q.get("middle.proximal.length").unwrap() - 1.1 * p.get("middle.proximal.length").unwrap())
+            .abs()
+            < 1e-15
+    );
+    assert_eq!(
+        q.get("handle.diameter").unwrap(),
+        p.get("handle.diameter").unwrap()
+    );
+    for pc in [[0.0].as_slice(), &[100.0], &[5.0, 5.0], &[f64::NAN]] {
+        assert!(percentile_members(&p, pc).is_err(), "{pc:?}");
+    }
+    let bad = [
+        ("member,hand_length_m\nA,0.19\n", "hand_breadth_m"),
+        (
+            "member,hand_length_m,hand_breadth_m\nA,0.19,0.088\nA,0.2,0.09\n",
+            "line 3",
+        ),
+        (
+            "member,hand_length_m,hand_breadth_m\nA,-0.19,0.088\n",
+            "positive",
+        ),
+        (
+            "member,hand_length_m,hand_breadth_m\nA,big,0.088\n",
+            "not a number",
+        ),
+        ("member,hand_length_m,hand_breadth_m\n", "no members"),
+    ];
+    for (text, want) in bad {
+        let f = dir.path().join("pop.csv");
+        std::fs::write(&f, text).unwrap();
+        let e = read_population(&f).unwrap_err().to_string();
+        assert!(e.contains(want) && e.contains("pop.csv"), "{text:?}: {e}");
+    }
+    let f = dir.path().join("ok.csv");
+    std::fs::write(&f, "# two hands\nmember,hand_length_m,hand_breadth_m,note\nsmall,0.18,0.08,x\nlarge,0.21,0.095,y\n").unwrap();
+    let ms = read_population(&f).unwrap();
+    assert_eq!(ms.len(), 2);
+    assert_eq!(ms[1].name, "large");
+    assert_eq!(ms[1].hand_breadth_m, 0.095);
+}

@@ -303,3 +303,58 @@ fn compare_runs_the_named_finger_rig() {
         "freq_hz,rigid_mag,rigid_phase_deg,flexible_mag,flexible_phase_deg"
     );
 }
+
+/// `compare --percentiles`: every member runs both variants; the table and the summary hold
+/// each member, the larger hand has the heavier finger; bad percentiles are refused first.
+#[test]
+fn compare_writes_the_population_band() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("out");
+    let (ok, _, err) = run(&[
+        "compare",
+        "--percentiles",
+        "5,101",
+        "-o",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(!ok && err.contains("--percentiles"), "{err}");
+    assert!(!out_dir.exists());
+    let params = coarse_params(dir.path());
+    let (ok, out, err) = run(&[
+        "compare",
+        "--percentiles",
+        "5,95",
+        "--params",
+        params.to_str().unwrap(),
+        "-o",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(ok, "{err}");
+    assert!(
+        out.contains("member P5") && out.contains("member P95"),
+        "{out}"
+    );
+    let csv = std::fs::read_to_string(out_dir.join("population.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "member,freq_hz,rigid_mag,rigid_phase_deg,flexible_mag,flexible_phase_deg"
+    );
+    let members: std::collections::BTreeSet<&str> =
+        lines.map(|l| l.split(',').next().unwrap()).collect();
+    assert_eq!(members.into_iter().collect::<Vec<_>>(), ["P5", "P95"]);
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out_dir.join("summary.json")).unwrap())
+            .unwrap();
+    let pop = s["population"].as_array().unwrap();
+    assert_eq!(pop.len(), 2);
+    let m = |i: usize| pop[i]["finger_mass_kg"].as_f64().unwrap();
+    assert!(m(1) > m(0), "{pop:?}");
+    for p in pop {
+        for v in ["rigid", "flexible"] {
+            let f = p["resonance_hz"][v].as_f64().unwrap();
+            assert!(f > 10.0 && f < 500.0, "{p}");
+        }
+    }
+    assert!(out_dir.join("population.png").exists());
+}

@@ -346,7 +346,20 @@ fn draw_comparison<DB: DrawingBackend>(
         ))
         .map_err(|x| e(&x))?;
     }
-    let colors = [BLUE, RED, GREEN, MAGENTA, CYAN];
+    // Ten distinguishable colours (black is the measured band's): a population or a
+    // truncation study draws more curves than the five primaries.
+    let colors = [
+        BLUE,
+        RED,
+        GREEN,
+        MAGENTA,
+        CYAN,
+        RGBColor(255, 140, 0),
+        RGBColor(128, 0, 128),
+        RGBColor(139, 69, 19),
+        RGBColor(0, 128, 128),
+        RGBColor(128, 128, 0),
+    ];
     for (i, (name, r)) in nonempty.iter().enumerate() {
         let c = colors[i % colors.len()];
         let f = r.freqs_hz();

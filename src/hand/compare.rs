@@ -1192,6 +1192,8 @@ pub struct CompareReport {
     pub rig: Rig,
     /// Diameter of the handle (m), for the plot's title.
     pub handle_diameter_m: f64,
+    /// Population members' runs (`--percentiles`, `--population`).
+    pub population: Option<Vec<super::population::MemberRun>>,
 }
 
 impl CompareReport {
@@ -1212,6 +1214,7 @@ impl CompareReport {
             total_s: 0.0,
             rig: Rig::default(),
             handle_diameter_m: p.v("handle.diameter"),
+            population: None,
         }
     }
 
@@ -1331,6 +1334,9 @@ impl CompareReport {
             }
             s["fit"] = Value::Object(f);
         }
+        if let Some(pop) = &self.population {
+            s["population"] = super::population::summary(pop);
+        }
         if let Some(rows) = &self.truncation {
             s["truncation"] = json!(rows.iter().map(|r| json!({
                 "cutoff_hz": r.cutoff_hz,
@@ -1439,6 +1445,17 @@ pub fn write_report(dir: &Path, r: &CompareReport) -> Result<Vec<PathBuf>, HandE
     .map_err(|e| HandError::Option(e.to_string()))?;
     files.push(svg);
     files.push(png);
+    if let Some(pop) = &r.population {
+        files.extend(super::population::write_population(
+            dir,
+            pop,
+            &format!(
+                "{} finger, population members: mechanical impedance at the handle",
+                r.rig.name()
+            ),
+            band.as_ref(),
+        )?);
+    }
     for fit in &r.fits {
         let path = dir.join(format!("fitted-{}.toml", fit.variant.name()));
         let header = format!(

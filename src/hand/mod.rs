@@ -8,5 +8,6 @@ pub mod build;
 pub mod compare;
 pub mod geometry;
 pub mod params;
+pub mod population;
 
 pub use params::{HandParams, ParamError, ParamSpec, schema};

@@ -194,6 +194,7 @@ pub fn schema() -> Vec<ParamSpec> {
     palm(&mut s);
     add_table(&mut s, CONTACT_HANDLE_DUMMY_RIG);
     rig_coupling(&mut s);
+    add_table(&mut s, POPULATION);
     thumb(&mut s);
     for f in FINGERS {
         finger(&mut s, f);
@@ -335,6 +336,47 @@ const CONTACT_HANDLE_DUMMY_RIG: &[Entry] = &[
         "Hz",
         Range::Positive,
         "frequency step of the impedance sweep",
+    ),
+];
+
+/// The hand the file's geometry describes and the population its sizes are drawn from
+/// (`compare --percentiles`, `--population`).
+const POPULATION: &[Entry] = &[
+    (
+        "population.reference_hand_length",
+        "m",
+        Range::Positive,
+        "hand length (wrist crease to the middle fingertip) that the file's geometry describes",
+    ),
+    (
+        "population.reference_hand_breadth",
+        "m",
+        Range::Positive,
+        "hand breadth (across the metacarpals) that the file's geometry describes",
+    ),
+    (
+        "population.hand_length_mean",
+        "m",
+        Range::Positive,
+        "mean hand length of the population of percentile members",
+    ),
+    (
+        "population.hand_length_sd",
+        "m",
+        Range::NonNegative,
+        "standard deviation of the hand length of that population",
+    ),
+    (
+        "population.hand_breadth_mean",
+        "m",
+        Range::Positive,
+        "mean hand breadth of that population",
+    ),
+    (
+        "population.hand_breadth_sd",
+        "m",
+        Range::NonNegative,
+        "standard deviation of the hand breadth of that population",
     ),
 ];
 

@@ -65,6 +65,18 @@ pub struct CompareArgs {
     /// Print the rigs, one line each, and exit.
     #[arg(long)]
     pub list_rigs: bool,
+    /// Population band: run both variants for hands at these percentiles (0–100, e.g.
+    /// 5,50,95) of the parameter file's `population.*` hand length and breadth.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_negative_numbers = true,
+        conflicts_with = "population"
+    )]
+    pub percentiles: Option<Vec<f64>>,
+    /// Population band from a file: CSV `member,hand_length_m,hand_breadth_m` (m).
+    #[arg(long, value_name = "FILE.csv")]
+    pub population: Option<PathBuf>,
 }
 
 /// Runs `modalflex compare`.
@@ -134,6 +146,16 @@ pub fn run(a: CompareArgs) -> Result<()> {
         for variant in [Variant::Rigid, Variant::Flexible] {
             modalflex::hand::compare::check_fit_params(&params, rig, variant, &items)?;
         }
+    }
+    let members = match (&a.percentiles, &a.population) {
+        (Some(pc), _) => Some(modalflex::hand::population::percentile_members(
+            &params, pc,
+        )?),
+        (None, Some(f)) => Some(modalflex::hand::population::read_population(f)?),
+        (None, None) => None,
+    };
+    if let Some(m) = &members {
+        modalflex::hand::population::check_members(&params, m)?;
     }
     let measured = match &a.data {
         Some(d) => Some(read_measured(
@@ -212,6 +234,22 @@ pub fn run(a: CompareArgs) -> Result<()> {
             }
         }
         report.set_truncation(study, a.target_error);
+    }
+    if let Some(m) = &members {
+        say(&format!("population band: {} members", m.len()));
+        let runs = modalflex::hand::population::run_population(&params, rig, m, &cache, &say)?;
+        for r in &runs {
+            println!(
+                "member {}: hand {:.1} x {:.1} mm, finger {:.1} g, resonance rigid {} Hz, flexible {} Hz",
+                r.member.name,
+                1e3 * r.member.hand_length_m,
+                1e3 * r.member.hand_breadth_m,
+                1e3 * r.rigid.finger_mass_kg,
+                r.rigid.resonance_hz,
+                r.flexible.resonance_hz
+            );
+        }
+        report.population = Some(runs);
     }
     report.total_s = t0.elapsed().as_secs_f64();
     let files = write_report(&a.output, &report)?;
