@@ -353,10 +353,7 @@ impl FullModel {
         damping
             .validate()
             .map_err(|e| FrfError::Damping(e.to_string()))?;
-        check_dofs(self.n_interfaces, fixed, dofs)?;
-        let coeffs = DampingCoeffs::of(damping)?;
-        let (k, m, map) = self.held(fixed)?;
-        let rows: Vec<usize> = dofs.iter().map(|&d| map[self.n_interior + d]).collect();
+        let (k, m, rows, coeffs) = self.prepare(fixed, dofs, damping)?;
         let solver = SymmetricSweep::new(&k, &m, coeffs)?;
         // One frequency per rayon task, each factorisation sequential (nested parallelism
         // was measured 5x slower on 2 cores).
@@ -384,11 +381,31 @@ impl FullModel {
         freqs_hz: &[f64],
         damping: &Damping,
     ) -> Result<Vec<Mat<c64>>, FrfError> {
+        let (k, m, rows, coeffs) = self.prepare(fixed, dofs, damping)?;
+        lu_receptance(&k, &m, coeffs, &rows, freqs_hz)
+    }
+
+    /// The held K̂, M̂, the rows of `dofs` in them and the damping coefficients.
+    #[allow(clippy::type_complexity)]
+    fn prepare(
+        &self,
+        fixed: &[usize],
+        dofs: &[usize],
+        damping: &Damping,
+    ) -> Result<
+        (
+            SparseColMat<usize, f64>,
+            SparseColMat<usize, f64>,
+            Vec<usize>,
+            DampingCoeffs,
+        ),
+        FrfError,
+    > {
         check_dofs(self.n_interfaces, fixed, dofs)?;
         let coeffs = DampingCoeffs::of(damping)?;
         let (k, m, map) = self.held(fixed)?;
         let rows: Vec<usize> = dofs.iter().map(|&d| map[self.n_interior + d]).collect();
-        lu_receptance(&k, &m, coeffs, &rows, freqs_hz)
+        Ok((k, m, rows, coeffs))
     }
 }
 
