@@ -358,3 +358,17 @@ fn compare_writes_the_population_band() {
     }
     assert!(out_dir.join("population.png").exists());
 }
+
+/// A measured file with a bad number: the library's error names the file once (the reader's
+/// `PATH:LINE:COL` is not prefixed by the path again).
+#[test]
+fn a_data_error_names_its_file_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("d.csv");
+    std::fs::write(&f, "freq_hz,mag,phase_deg\n10,1,2\n20,x,3\n").unwrap();
+    let e = modalflex::hand::compare::read_measured(&f, 10.0, 500.0)
+        .unwrap_err()
+        .to_string();
+    assert_eq!(e.matches("d.csv").count(), 1, "{e}");
+    assert!(e.contains("d.csv:3:2"), "{e}");
+}

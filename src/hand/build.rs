@@ -113,6 +113,17 @@ impl Rig {
     }
 }
 
+/// `PATH: MESSAGE`, or the message alone when it already starts with the path (a reader's
+/// `PATH:LINE:COL: …`), so a data error names its file once.
+fn data_display(path: &std::path::Path, message: &str) -> String {
+    let p = path.display().to_string();
+    if message.starts_with(&p) {
+        message.to_string()
+    } else {
+        format!("{p}: {message}")
+    }
+}
+
 /// Errors of building a hand model.
 #[derive(Debug, thiserror::Error)]
 pub enum HandError {
@@ -146,7 +157,7 @@ pub enum HandError {
     #[error(transparent)]
     Write(#[from] crate::io::WriteError),
     /// Measured data that cannot be used.
-    #[error("{path}: {message}")]
+    #[error("{}", data_display(.path, .message))]
     Data {
         /// The data file.
         path: PathBuf,
