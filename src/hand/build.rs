@@ -807,6 +807,18 @@ fn z_onto(dir: &Vector3<f64>) -> UnitQuaternion<f64> {
 }
 
 impl Builder<'_> {
+    /// A preset joint (`fixed`, `prismatic`, …) between markers `i` and `j`, without springs.
+    fn preset_joint(&mut self, name: &str, kind: &str, i: &str, j: &str) {
+        self.model.joints.push(JointSpec {
+            name: name.into(),
+            kind: kind.into(),
+            i: i.into(),
+            j: j.into(),
+            free: None,
+            springs: vec![],
+        });
+    }
+
     /// The massless coupling dummy at the MCP joint on a translational spring-damper to
     /// ground per world axis (the rest of the hand and the arm).
     fn coupling_dummy(&mut self, mcp: Point3<f64>) {
@@ -863,22 +875,13 @@ impl Builder<'_> {
             body_rotation(mid),
         );
         self.marker("handle", "weld", &weld);
-        self.model.joints.push(JointSpec {
-            name: "handle_slide".into(),
-            kind: "prismatic".into(),
-            i: "ground.handle".into(),
-            j: "handle.slide".into(),
-            free: None,
-            springs: vec![],
-        });
-        self.model.joints.push(JointSpec {
-            name: "handle_weld".into(),
-            kind: "fixed".into(),
-            i: "handle.weld".into(),
-            j: format!("{wm_mid}.dummy"),
-            free: None,
-            springs: vec![],
-        });
+        self.preset_joint("handle_slide", "prismatic", "ground.handle", "handle.slide");
+        self.preset_joint(
+            "handle_weld",
+            "fixed",
+            "handle.weld",
+            &format!("{wm_mid}.dummy"),
+        );
     }
 
     /// Penalty contact of the wobbling mass `wm` (a sphere of its outer radius at its
@@ -999,14 +1002,7 @@ fn palm(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandError> {
     b.marker("ground", "palm", &origin);
     b.marker("palm", "ground", &origin);
     b.marker("palm", "wm", &origin);
-    b.model.joints.push(JointSpec {
-        name: "palm_ground".into(),
-        kind: "fixed".into(),
-        i: "ground.palm".into(),
-        j: "palm.ground".into(),
-        free: None,
-        springs: vec![],
-    });
+    b.preset_joint("palm_ground", "fixed", "ground.palm", "palm.ground");
     match b.variant {
         Variant::Rigid => palm_wm_rigid(b, g),
         Variant::Flexible => palm_wm_flexible(b, g)?,

@@ -1370,6 +1370,26 @@ impl CompareReport {
     }
 }
 
+/// One CSV row per frequency, `PREFIXfreq_hz,rigid_mag,rigid_phase_deg,flexible_mag,flexible_phase_deg`
+/// (N·s/m and degrees), of the rigid and flexible impedances on the same frequencies.
+pub(crate) fn write_impedance_rows(
+    w: &mut dyn std::io::Write,
+    prefix: &str,
+    zr: &FrequencyResponse,
+    zf: &FrequencyResponse,
+) -> std::io::Result<()> {
+    let (mr, pr, mf, pf) = (
+        zr.magnitude(),
+        zr.phase_deg(),
+        zf.magnitude(),
+        zf.phase_deg(),
+    );
+    for (i, f) in zr.freqs_hz().iter().enumerate() {
+        writeln!(w, "{prefix}{f},{},{},{},{}", mr[i], pr[i], mf[i], pf[i])?;
+    }
+    Ok(())
+}
+
 /// Writes `impedance.csv`, `impedance.svg`, `impedance.png`, `summary.json` (last) and, when
 /// present, `fitted-<variant>.toml`, `truncation.csv`, `truncation.svg`, `truncation.png`
 /// (deviation against cutoff and reduced DOFs), `truncation-impedance.svg`,
@@ -1387,21 +1407,12 @@ pub fn write_report(dir: &Path, r: &CompareReport) -> Result<Vec<PathBuf>, HandE
             "the variants were swept on different frequencies".into(),
         ));
     }
-    let (mr, pr, mf, pf) = (
-        zr.magnitude(),
-        zr.phase_deg(),
-        zf.magnitude(),
-        zf.phase_deg(),
-    );
     crate::io::write_atomic(&csv, |w| {
         writeln!(
             w,
             "freq_hz,rigid_mag,rigid_phase_deg,flexible_mag,flexible_phase_deg"
         )?;
-        for (i, f) in zr.freqs_hz().iter().enumerate() {
-            writeln!(w, "{f},{},{},{},{}", mr[i], pr[i], mf[i], pf[i])?;
-        }
-        Ok(())
+        write_impedance_rows(w, "", zr, zf)
     })?;
     files.push(csv);
     let mut curves: Vec<(String, &FrequencyResponse)> = vec![

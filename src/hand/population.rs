@@ -13,7 +13,7 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use super::build::{HandError, Rig, Variant};
-use super::compare::{VariantRun, run_variant};
+use super::compare::{VariantRun, run_variant, write_impedance_rows};
 use super::params::HandParams;
 
 /// One member of a population: a named hand size.
@@ -53,21 +53,19 @@ const BREADTH_KEYS: [&str; 6] = [
     "thumb.cmc.position_z",
 ];
 
-/// How a key scales: 'L' with the hand length, 'B' with the breadth, None not at all.
+/// How a key scales: 'L' with the hand length, 'B' with the breadth, None not at all. Digit
+/// keys are `DIGIT.PART.LEAF` (three parts; the bushings' keys have four).
 fn scaling_of(key: &str) -> Option<char> {
-    let digit = !key.starts_with("palm.")
-        && !key.starts_with("rig.")
-        && key.split('.').count() == 3
-        && !key.contains(".bushing.");
-    if LENGTH_KEYS.contains(&key)
-        || (digit && (key.ends_with(".length") || key.ends_with(".tip_length")))
-    {
+    let parts: Vec<&str> = key.split('.').collect();
+    let digit =
+        parts.len() == 3 && (parts[0] == "thumb" || super::params::FINGERS.contains(&parts[0]));
+    let leaf = parts[parts.len() - 1];
+    if LENGTH_KEYS.contains(&key) || (digit && matches!(leaf, "length" | "tip_length")) {
         Some('L')
     } else if BREADTH_KEYS.contains(&key)
         || (digit
-            && (key.ends_with(".outer_diameter")
-                || key.ends_with(".bone_diameter")
-                || key.ends_with(".mcp.position_y")))
+            && (matches!(leaf, "outer_diameter" | "bone_diameter")
+                || (parts[1] == "mcp" && leaf == "position_y")))
     {
         Some('B')
     } else {
@@ -329,20 +327,8 @@ pub fn write_population(
             "member,freq_hz,rigid_mag,rigid_phase_deg,flexible_mag,flexible_phase_deg"
         )?;
         for r in runs {
-            let (zr, zf) = (&r.rigid.impedance, &r.flexible.impedance);
-            let (mr, pr, mf, pf) = (
-                zr.magnitude(),
-                zr.phase_deg(),
-                zf.magnitude(),
-                zf.phase_deg(),
-            );
-            for (i, f) in zr.freqs_hz().iter().enumerate() {
-                writeln!(
-                    w,
-                    "{},{f},{},{},{},{}",
-                    r.member.name, mr[i], pr[i], mf[i], pf[i]
-                )?;
-            }
+            let prefix = format!("{},", r.member.name);
+            write_impedance_rows(w, &prefix, &r.rigid.impedance, &r.flexible.impedance)?;
         }
         Ok(())
     })?;

@@ -636,16 +636,15 @@ impl<'a> SymmetricSweep<'a> {
         })
     }
 
-    /// Z(ω) x for complex x (all n DOFs).
-    fn apply(&self, w: f64, x: &Mat<c64>) -> Mat<c64> {
+    /// Z x for complex x (all n DOFs), with `z` Z's values on K's pattern.
+    fn apply(&self, z: &[c64], x: &Mat<c64>) -> Mat<c64> {
         let sym = self.k.symbolic();
-        let (kv, mv) = (self.k.val(), self.m.val());
         let mut y = Mat::<c64>::zeros(x.nrows(), x.ncols());
         for c in 0..x.ncols() {
             for j in 0..sym.ncols() {
                 let xj = x[(j, c)];
                 for (p, &i) in sym.col_range(j).zip(sym.row_idx_of_col_raw(j)) {
-                    y[(i, c)] += self.coeffs.entry(w, kv[p], mv[p]) * xj;
+                    y[(i, c)] += z[p] * xj;
                 }
             }
         }
@@ -655,17 +654,22 @@ impl<'a> SymmetricSweep<'a> {
     /// Columns `rows` of Z(ω)⁻¹ at `f` Hz, restricted to `rows`.
     fn solve(&self, f: f64, rows: &[usize]) -> Result<Mat<c64>, SweepFailure> {
         let w = 2.0 * std::f64::consts::PI * f;
-        let (kv, mv) = (self.k.val(), self.m.val());
+        // Z(ω)'s values on K's pattern, once: the real equivalent, the norm and the
+        // refinement's products all read them.
+        let z: Vec<c64> = self
+            .k
+            .val()
+            .iter()
+            .zip(self.m.val())
+            .map(|(&kk, &mm)| self.coeffs.entry(w, kk, mm))
+            .collect();
         let vals: Vec<f64> = self
             .source
             .iter()
-            .map(|&(p, block)| {
-                let z = self.coeffs.entry(w, kv[p], mv[p]);
-                match block {
-                    0 => z.re,
-                    1 => z.im,
-                    _ => -z.re,
-                }
+            .map(|&(p, block)| match block {
+                0 => z[p].re,
+                1 => z[p].im,
+                _ => -z[p].re,
             })
             .collect();
         let a = SparseColMatRef::new(self.pattern.as_ref(), &vals);
@@ -711,9 +715,9 @@ impl<'a> SymmetricSweep<'a> {
         if !all_finite(&x) {
             return Err(SweepFailure::Error(singular(f)));
         }
-        let z_norm = self.inf_norm(w);
+        let z_norm = self.inf_norm(&z);
         for _ in 0..=SWEEP_MAX_REFINEMENTS {
-            let zx = self.apply(w, &x);
+            let zx = self.apply(&z, &x);
             let res = Mat::<c64>::from_fn(n, rows.len(), |i, c| b[(i, c)] - zx[(i, c)]);
             let mut worst: f64 = 0.0;
             for c in 0..rows.len() {
@@ -737,17 +741,12 @@ impl<'a> SymmetricSweep<'a> {
         Err(SweepFailure::NotRefined)
     }
 
-    /// ‖Z(ω)‖_∞, the largest absolute row sum (the scale of the backward error; Z is
-    /// symmetric, so column sums serve).
-    fn inf_norm(&self, w: f64) -> f64 {
+    /// ‖Z‖_∞, the largest absolute row sum (the scale of the backward error; Z is symmetric,
+    /// so column sums serve), with `z` Z's values on K's pattern.
+    fn inf_norm(&self, z: &[c64]) -> f64 {
         let sym = self.k.symbolic();
-        let (kv, mv) = (self.k.val(), self.m.val());
         (0..sym.ncols())
-            .map(|j| {
-                sym.col_range(j)
-                    .map(|p| self.coeffs.entry(w, kv[p], mv[p]).norm())
-                    .sum::<f64>()
-            })
+            .map(|j| sym.col_range(j).map(|p| z[p].norm()).sum::<f64>())
             .fold(0.0, f64::max)
     }
 }
