@@ -11,7 +11,8 @@
    modes by `eigsh` (shift-invert, sigma below the spectrum, k = modalflex's Sturm count + 1 so
    that the extra mode proves the count), reduced K_r, M_r, and the orthonormal frequencies
    by `scipy.linalg.eigh` of (K_r, M_r).
-3. `modalflex reduce MESH ... --json` in a child process (peak RSS from `resource`).
+3. `modalflex reduce MESH ... --residual-vectors 0 --json` (plain Craig-Bampton, as here; its
+   default adds residual vectors) in a child process (peak RSS from `os.wait4`).
 4. Compares fixed-interface and orthonormal frequencies, prints the times of both codes
    (whole reduction from assembled matrices: modalflex's spiders + constraint_modes + eigen
    + reduced_matrices vs the same SciPy steps), the ratio, and the peak memory of both, with
@@ -169,7 +170,8 @@ def main(argv=None):
     # modalflex reduce (child process: its peak RSS from RUSAGE_CHILDREN).
     out_json = work / "body.json"
     cmd = [exe, "reduce", a.mesh, *mat, "--interface", "bone=bore:rigid", "--patch", "dummy=sector:" + a.sector,
-           "--interface", "dummy=dummy:rigid", "--max-freq", str(a.max_freq), "-o", str(work / "body.mfb"),
+           "--interface", "dummy=dummy:rigid", "--max-freq", str(a.max_freq), "--residual-vectors", "0",
+           "-o", str(work / "body.mfb"),
            "--json", str(out_json), "--no-shapes"]
     t0 = time.perf_counter()
     with open(work / "reduce.log", "w") as log:
