@@ -460,3 +460,86 @@ fn block_solve_in_column_chunks_equals_the_sequential_solve() {
     let r = &ax - sigma * &chunked - &b;
     assert!(r.norm_max() <= 1e-12 * b.norm_max(), "{}", r.norm_max());
 }
+
+/// An analysis shared with an earlier factorisation (as the Craig–Bampton reduction shares
+/// the one of its constraint modes at σ = 0, whose factor stays alive during the walk) gives
+/// the same modes as a solve that makes its own: same ordering, same factors, same seeds.
+#[test]
+fn shared_analysis_gives_the_modes_of_a_fresh_one() {
+    use modalflex::modal::eigen::solve_with_analysis;
+    use modalflex::modal::shift::ShiftAnalysis;
+    let (k, m, exact) = pencil_3d([10, 9, 8], true, 1e5);
+    let (fc, count) = cutoff_between(&exact, 150);
+    let opts = EigenOptions {
+        block_size: 8,
+        slice_modes: 60,
+        ..Default::default()
+    };
+    let sel = ModeSelection::BelowFrequency { max_hz: fc };
+    let fresh = solve(k.as_ref(), m.as_ref(), sel, &opts).unwrap();
+    let analysis = ShiftAnalysis::with_ordering(k.as_ref(), m.as_ref(), opts.ordering).unwrap();
+    let at_zero = analysis.factor(0.0, opts.par).unwrap();
+    assert_eq!(at_zero.negative_pivots, 0);
+    let shared = solve_with_analysis(&analysis, k.as_ref(), m.as_ref(), sel, &opts).unwrap();
+    drop(at_zero);
+    assert_eq!(shared.sturm_count, Some(count));
+    assert_eq!(shared.eigenvalues, fresh.eigenvalues);
+    assert_eq!(
+        (&shared.shapes - &fresh.shapes).norm_max(),
+        0.0,
+        "mode shapes differ"
+    );
+    assert!(fresh.stats.shifts_hz.len() >= 2, "{:?}", fresh.stats.shifts_hz);
+    // An analysis of another pencil or with another ordering is refused by name.
+    let (k2, m2, _) = pencil_3d([6, 6, 6], true, 1e5);
+    let other = ShiftAnalysis::new(k2.as_ref(), m2.as_ref()).unwrap();
+    let e = solve_with_analysis(&other, k.as_ref(), m.as_ref(), sel, &opts)
+        .err()
+        .expect("a foreign analysis must be refused")
+        .to_string();
+    assert!(e.contains("analysis"), "{e}");
+}
+
+/// The residual maxima in the statistics (kept per pair when it is accepted) equal an
+/// independent recomputation over the returned modes, for elastic and rigid-body modes.
+#[test]
+fn reported_residuals_equal_a_recomputation() {
+    use modalflex::modal::eigen::residuals;
+    for dirichlet in [true, false] {
+        let (k, m, exact) = pencil_3d([9, 8, 7], dirichlet, 1e5);
+        let (fc, _) = cutoff_between(&exact, 90);
+        let opts = EigenOptions {
+            block_size: 6,
+            slice_modes: 40,
+            ..Default::default()
+        };
+        let modes = solve(
+            k.as_ref(),
+            m.as_ref(),
+            ModeSelection::BelowFrequency { max_hz: fc },
+            &opts,
+        )
+        .unwrap();
+        let r = residuals(
+            k.as_ref(),
+            m.as_ref(),
+            &modes.shapes,
+            &modes.eigenvalues,
+            faer::Par::Seq,
+        );
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-6 * b.abs().max(1e-300);
+        assert!(r.backward > 0.0 && r.relative > 0.0, "{r:?}");
+        assert!(
+            close(modes.stats.max_relative_residual, r.relative),
+            "relative: reported {:e}, recomputed {:e}",
+            modes.stats.max_relative_residual,
+            r.relative
+        );
+        assert!(
+            close(modes.stats.max_backward_error, r.backward),
+            "backward: reported {:e}, recomputed {:e}",
+            modes.stats.max_backward_error,
+            r.backward
+        );
+    }
+}

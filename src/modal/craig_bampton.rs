@@ -17,8 +17,8 @@
 //!    ([`ShiftAnalysis::factor`] at σ = 0, which also proves K̂_II positive definite by its
 //!    inertia) and one block solve with all 6·n_i right-hand sides.
 //! 3. **Fixed-interface modes** Φ: every mode of (K̂_II, M̂_II) below the cutoff by
-//!    [`eigen::solve`] (block shift-invert Lanczos, complete by the Sturm count),
-//!    M̂_II-orthonormal.
+//!    [`eigen::solve_with_analysis`] (block shift-invert Lanczos, complete by the Sturm
+//!    count; the symbolic analysis of step 2 is shared), M̂_II-orthonormal.
 //! 4. **Residual vectors** (optional, order k = 1 or 2; Nastran's RESVEC, the "enhanced
 //!    Craig–Bampton" basis of Kim & Lee, Int. J. Numer. Meth. Engng 103 (2015) 79–93). The
 //!    interior response to a boundary motion u_B at frequency ω is
@@ -739,7 +739,10 @@ pub fn reduce_orders(
     );
 
     let t1 = Instant::now();
-    let analysis = ShiftAnalysis::new(hat.kii.as_ref(), hat.mii.as_ref())?;
+    // One symbolic analysis of the interior pencil serves the constraint modes' factor at
+    // σ = 0 and every shift of the fixed-interface eigen solution.
+    let analysis =
+        ShiftAnalysis::with_ordering(hat.kii.as_ref(), hat.mii.as_ref(), opts.eigen.ordering)?;
     let factor = interior_factor(&analysis, par)?;
     let (psi, constraint_residual) = constraint_modes_with(&hat, &factor, par)?;
     let mut t_cm = t1.elapsed().as_secs_f64();
@@ -751,7 +754,8 @@ pub fn reduce_orders(
     );
 
     let t2 = Instant::now();
-    let modes = eigen::solve(
+    let modes = eigen::solve_with_analysis(
+        &analysis,
         hat.kii.as_ref(),
         hat.mii.as_ref(),
         ModeSelection::BelowFrequency {

@@ -320,6 +320,47 @@ pub fn solve(
     selection: ModeSelection,
     opts: &EigenOptions,
 ) -> Result<Modes, EigenError> {
+    check_inputs(k, m, selection, opts)?;
+    let t_start = Instant::now();
+    let analysis = ShiftAnalysis::with_ordering(k, m, opts.ordering)?;
+    solve_analysed(&analysis, k, m, selection, opts, t_start)
+}
+
+/// [`solve`] with the symbolic analysis of K − σM already made (by
+/// [`ShiftAnalysis::with_ordering`] of the same K and M, with `opts.ordering`): a caller that
+/// factorises the same pencil for other purposes — the Craig–Bampton constraint modes at
+/// σ = 0 — shares the ordering and the elimination tree instead of computing them twice.
+/// The results are those of [`solve`] (same ordering, same factors).
+pub fn solve_with_analysis(
+    analysis: &ShiftAnalysis,
+    k: SparseColMatRef<'_, usize, f64>,
+    m: SparseColMatRef<'_, usize, f64>,
+    selection: ModeSelection,
+    opts: &EigenOptions,
+) -> Result<Modes, EigenError> {
+    check_inputs(k, m, selection, opts)?;
+    if analysis.n() != k.nrows() || analysis.ordering() != opts.ordering {
+        return Err(EigenError::InvalidOption {
+            name: "analysis",
+            reason: format!(
+                "the shared analysis is of a {}-DOF pencil with ordering {:?}; the solve asks for {} DOFs with {:?}",
+                analysis.n(),
+                analysis.ordering(),
+                k.nrows(),
+                opts.ordering
+            ),
+        });
+    }
+    solve_analysed(analysis, k, m, selection, opts, Instant::now())
+}
+
+/// The option, shape and symmetry checks of [`solve`].
+fn check_inputs(
+    k: SparseColMatRef<'_, usize, f64>,
+    m: SparseColMatRef<'_, usize, f64>,
+    selection: ModeSelection,
+    opts: &EigenOptions,
+) -> Result<(), EigenError> {
     if opts.block_size == 0 {
         return Err(EigenError::InvalidOption {
             name: "block_size",
@@ -380,16 +421,26 @@ pub fn solve(
         )));
     }
     check_symmetric(k, "K")?;
-    check_symmetric(m, "M")?;
-    let t_start = Instant::now();
-    let analysis = ShiftAnalysis::with_ordering(k, m, opts.ordering)?;
+    check_symmetric(m, "M")
+}
+
+/// The walk through the spectrum, with the analysis made (`t_start`: when the solution
+/// started, the analysis included).
+fn solve_analysed(
+    analysis: &ShiftAnalysis,
+    k: SparseColMatRef<'_, usize, f64>,
+    m: SparseColMatRef<'_, usize, f64>,
+    selection: ModeSelection,
+    opts: &EigenOptions,
+    t_start: Instant,
+) -> Result<Modes, EigenError> {
     // M is applied on its own pattern: the consistent mass of a vector field is a scalar node
     // matrix ⊗ I₃, so two thirds of the entries it has on K's pattern are exact zeros.
     let m_own = drop_exact_zeros(m)?;
     let analysis_s = t_start.elapsed().as_secs_f64();
     let n = k.nrows();
     let mut slicer = Slicer {
-        analysis: &analysis,
+        analysis,
         k,
         m: m_own.as_ref(),
         opts,
@@ -897,10 +948,19 @@ impl<'a> Slicer<'a> {
                 x2 += x[(i, j)].powi(2);
             }
             let r = r2.sqrt();
+            let backward =
+                r / ((self.norm_k + rq.abs() * self.norm_m) * x2.sqrt()).max(f64::MIN_POSITIVE);
             let rel = if rq.abs() > self.rigid {
                 r / (k2.sqrt() + rq.abs() * m2.sqrt()).max(f64::MIN_POSITIVE)
             } else {
-                r / ((self.norm_k + rq.abs() * self.norm_m) * x2.sqrt()).max(f64::MIN_POSITIVE)
+                backward
+            };
+            // The measures of `residuals`, kept with the pair (both are ratios, so the
+            // normalisation below does not change them): the final report needs no second
+            // pass of K·X and M·X over every mode.
+            p.residual = Residuals {
+                relative: if rq.abs() > self.rigid { rel } else { 0.0 },
+                backward,
             };
             keep[j] = rel <= self.opts.residual_tol && rel.is_finite();
             if !keep[j] && rel.is_finite() {
@@ -970,11 +1030,12 @@ impl<'a> Slicer<'a> {
         let kk = self.found.len();
         let shapes = Mat::<f64>::from_fn(n, kk, |i, j| self.found[j].vector[i]);
         let eigenvalues: Vec<f64> = self.found.iter().map(|p| p.lambda).collect();
-        let t_res = Instant::now();
-        let res = residuals(self.k, self.m, &shapes, &eigenvalues, self.opts.par);
+        let res = self.found.iter().fold(Residuals::default(), |a, p| Residuals {
+            relative: a.relative.max(p.residual.relative),
+            backward: a.backward.max(p.residual.backward),
+        });
         self.stats.max_relative_residual = res.relative;
         self.stats.max_backward_error = res.backward;
-        self.stats.time.refine_s += t_res.elapsed().as_secs_f64();
         self.stats.time.total_s = self.t_start.elapsed().as_secs_f64();
         Modes {
             eigenvalues,

@@ -33,7 +33,7 @@ use faer::{Accum, Mat, MatMut, MatRef, Par, Side};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
-use super::eigen::{EigenError, Progress};
+use super::eigen::{EigenError, Progress, Residuals};
 use super::shift::ShiftedFactor;
 use super::spmm::sym_times;
 
@@ -87,6 +87,9 @@ pub(crate) enum UpperGoal {
 pub(crate) struct RitzPair {
     pub lambda: f64,
     pub vector: Vec<f64>,
+    /// The pair's true residual measures, once the eigen walk has computed them (zero
+    /// before).
+    pub residual: Residuals,
 }
 
 /// Outcome of a run.
@@ -518,6 +521,7 @@ fn ritz_pairs(
         .map(|(c, &i)| RitzPair {
             lambda: lam(i),
             vector: x.col(c).iter().copied().collect(),
+            residual: Residuals::default(),
         })
         .collect()
 }
