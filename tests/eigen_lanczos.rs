@@ -489,7 +489,11 @@ fn shared_analysis_gives_the_modes_of_a_fresh_one() {
         0.0,
         "mode shapes differ"
     );
-    assert!(fresh.stats.shifts_hz.len() >= 2, "{:?}", fresh.stats.shifts_hz);
+    assert!(
+        fresh.stats.shifts_hz.len() >= 2,
+        "{:?}",
+        fresh.stats.shifts_hz
+    );
     // An analysis of another pencil or with another ordering is refused by name.
     let (k2, m2, _) = pencil_3d([6, 6, 6], true, 1e5);
     let other = ShiftAnalysis::new(k2.as_ref(), m2.as_ref()).unwrap();

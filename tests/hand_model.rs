@@ -422,3 +422,111 @@ fn population_members_scale_the_geometry_and_bad_files_are_named() {
     assert_eq!(ms[1].name, "large");
     assert_eq!(ms[1].hand_breadth_m, 0.095);
 }
+
+/// The whole flexible hand on a coarse setting: all 16 wobbling masses (the palm with its own
+/// mesh size and cutoff) meshed and reduced, the 32-body model settled under its preload and
+/// swept. The defaults' run is the `hand-flexible` benchmark (`benches/hand.rs`).
+#[test]
+fn whole_flexible_hand_reduces_all_sixteen_settles_and_sweeps() {
+    use modalflex::hand::compare::reduce_all;
+    use modalflex::mbs::frf::{FrfOptions, Probe, frf};
+    use modalflex::mbs::linearise::linearise;
+    let mut p = HandParams::defaults();
+    p.set("mesh.element_size", 0.008).unwrap();
+    p.set("reduction.cutoff", 400.0).unwrap();
+    p.set("palm.element_size", 0.014).unwrap();
+    p.set("palm.cutoff", 250.0).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let h = build_hand(&p, Variant::Flexible, &layout(dir.path())).unwrap();
+    assert_eq!(h.wobbling_masses.len(), 16);
+    let palm = h
+        .wobbling_masses
+        .iter()
+        .find(|w| w.body == "palm_wm")
+        .expect("the palm is flexible");
+    assert_eq!(palm.spec.max_freq_hz, 250.0, "the palm's own cutoff");
+    let (set, _, _) = reduce_all(&h, &|_| {}).unwrap();
+    assert_eq!(set.bodies.len(), 16);
+    for (name, (rb, info)) in &set.bodies {
+        assert!(info.modes_kept > 0, "{name}: no mode kept");
+        assert!(rb.mass_kg() > 0.0, "{name}");
+    }
+    let mut src = MemoryFlexSource::default();
+    for w in &h.wobbling_masses {
+        let (rb, _) = &set.bodies[&w.body];
+        let rb = rb.with_damping(w.spec.damping.clone()).unwrap();
+        src.insert(&w.body, &rb, "test").unwrap();
+    }
+    let sys = h.model.build(dir.path(), &mut src).unwrap();
+    assert_eq!(sys.bodies.len() - 1, 32, "32 bodies besides ground");
+    assert!(sys.n_modal() > 0);
+    let eq = solve_statics(&sys, &StaticOptions::default()).unwrap();
+    assert!(eq.residual < 1e-6, "statics residual {:e}", eq.residual);
+    let lin = linearise(&sys, &eq).unwrap();
+    let spec = h.model.frf.as_ref().expect("the hand model has a sweep");
+    let probe = Probe {
+        marker: sys.marker(&spec.input.marker).unwrap(),
+        direction: nalgebra::Vector3::from(spec.input.direction),
+        rotational: false,
+    };
+    let r = frf(
+        &sys,
+        &lin,
+        &FrfOptions::driving_point(probe, vec![20.0, 100.0, 300.0]),
+    )
+    .unwrap();
+    assert_eq!(r.freqs_hz.len(), 3);
+    for (f, h) in r.freqs_hz.iter().zip(&r.receptance) {
+        assert!(h.norm().is_finite() && h.norm() > 0.0, "{f} Hz: {h}");
+        // A passive damped system dissipates at its driving point: Re(iωH) ≥ 0, Im H ≤ 0.
+        assert!(
+            h.im <= 1e-9 * h.norm(),
+            "{f} Hz: receptance {h} is not passive"
+        );
+    }
+}
+
+/// The population band of a variant is the pointwise minimum, mean and maximum of |Z| and of
+/// its phase over the members; members on different frequency grids give no band.
+#[test]
+fn population_band_is_the_pointwise_min_mean_max_over_members() {
+    use modalflex::biodyn::{FrequencyResponse, ResponseKind};
+    use modalflex::hand::population::members_band;
+    let f = vec![10.0, 20.0, 40.0];
+    let r = |mag: [f64; 3], ph: [f64; 3]| {
+        FrequencyResponse::from_mag_phase(ResponseKind::Impedance, f.clone(), &mag, &ph).unwrap()
+    };
+    let a = r([1.0, 5.0, 2.0], [-80.0, 10.0, 40.0]);
+    let b = r([3.0, 4.0, 6.0], [-60.0, -20.0, 50.0]);
+    let c = r([2.0, 9.0, 1.0], [-70.0, 40.0, 30.0]);
+    let band = members_band(&[&a, &b, &c]).unwrap();
+    assert_eq!(band.freqs_hz, f);
+    let close = |x: &[f64], y: &[f64]| x.iter().zip(y).all(|(p, q)| (p - q).abs() < 1e-9);
+    assert!(close(&band.mag[0], &[1.0, 4.0, 1.0]), "{:?}", band.mag);
+    assert!(close(&band.mag[1], &[2.0, 6.0, 3.0]), "{:?}", band.mag);
+    assert!(close(&band.mag[2], &[3.0, 9.0, 6.0]), "{:?}", band.mag);
+    assert!(
+        close(&band.phase_deg[0], &[-80.0, -20.0, 30.0]),
+        "{:?}",
+        band.phase_deg
+    );
+    assert!(
+        close(&band.phase_deg[1], &[-70.0, 10.0, 40.0]),
+        "{:?}",
+        band.phase_deg
+    );
+    assert!(
+        close(&band.phase_deg[2], &[-60.0, 40.0, 50.0]),
+        "{:?}",
+        band.phase_deg
+    );
+    let other = FrequencyResponse::from_mag_phase(
+        ResponseKind::Impedance,
+        vec![10.0, 20.0, 50.0],
+        &[1.0, 1.0, 1.0],
+        &[0.0, 0.0, 0.0],
+    )
+    .unwrap();
+    assert!(members_band(&[&a, &other]).is_none());
+    assert!(members_band(&[]).is_none());
+}

@@ -163,6 +163,18 @@ pub struct MeasuredBand {
     pub phase_deg: [Vec<f64>; 3],
 }
 
+/// A labelled min–max band drawn shaded, with its mean as a line.
+pub struct Band<'a> {
+    /// Legend label ("measured", "rigid", …): the legend reads "LABEL min-max", "LABEL mean".
+    pub label: &'a str,
+    /// The pointwise minimum, mean and maximum.
+    pub band: &'a MeasuredBand,
+    /// RGB of the shading (drawn at 30 % opacity) and of the mean line.
+    pub shade: (u8, u8, u8),
+    /// RGB of the mean line.
+    pub line: (u8, u8, u8),
+}
+
 /// Draws magnitude (top) and phase (bottom, degrees) of the named curves over a logarithmic
 /// frequency axis, with an optional measured min/mean/max band, into an SVG file and a PNG
 /// file (either path may be `None`). Both are written atomically.
@@ -172,6 +184,27 @@ pub fn plot_comparison(
     title: &str,
     curves: &[(&str, &FrequencyResponse)],
     band: Option<&MeasuredBand>,
+) -> Result<()> {
+    let bands: Vec<Band<'_>> = band
+        .map(|b| Band {
+            label: "measured",
+            band: b,
+            shade: (150, 150, 150),
+            line: (0, 0, 0),
+        })
+        .into_iter()
+        .collect();
+    plot_bands(svg, png, title, curves, &bands)
+}
+
+/// [`plot_comparison`] with any number of labelled bands (e.g. the min/mean/max of each
+/// variant over a population, beside the measured band) under the curves.
+pub fn plot_bands(
+    svg: Option<&Path>,
+    png: Option<&Path>,
+    title: &str,
+    curves: &[(&str, &FrequencyResponse)],
+    band: &[Band<'_>],
 ) -> Result<()> {
     ensure_fonts();
     let (w, h) = (1000u32, 800u32);
@@ -231,12 +264,15 @@ fn draw_comparison<DB: DrawingBackend>(
     root: DrawingArea<DB, plotters::coord::Shift>,
     title: &str,
     curves: &[(&str, &FrequencyResponse)],
-    band: Option<&MeasuredBand>,
+    bands: &[Band<'_>],
 ) -> std::result::Result<(), String> {
     let e = |x: &dyn std::fmt::Display| x.to_string();
     let nonempty: Vec<_> = curves.iter().filter(|c| !c.1.is_empty()).collect();
-    let first = nonempty.first().ok_or("nothing to plot")?;
-    let unit = first.1.kind().unit();
+    let unit = match nonempty.first() {
+        Some(first) => first.1.kind().unit(),
+        None if !bands.is_empty() => "N*s/m",
+        None => return Err("nothing to plot".into()),
+    };
     let (mut f0, mut f1) = (f64::INFINITY, f64::NEG_INFINITY);
     let (mut mmax, mut pmin, mut pmax) = (0.0f64, f64::INFINITY, f64::NEG_INFINITY);
     let mut take = |f: &[f64], m: &[f64], p: &[f64]| {
@@ -257,9 +293,9 @@ fn draw_comparison<DB: DrawingBackend>(
     for (_, r) in &nonempty {
         take(r.freqs_hz(), &r.magnitude(), &r.phase_deg());
     }
-    if let Some(b) = band {
-        take(&b.freqs_hz, &b.mag[2], &b.phase_deg[0]);
-        take(&b.freqs_hz, &b.mag[2], &b.phase_deg[2]);
+    for b in bands {
+        take(&b.band.freqs_hz, &b.band.mag[2], &b.band.phase_deg[0]);
+        take(&b.band.freqs_hz, &b.band.mag[2], &b.band.phase_deg[2]);
     }
     if !(f0 > 0.0 && f1 > f0) {
         return Err(format!(
@@ -308,8 +344,10 @@ fn draw_comparison<DB: DrawingBackend>(
         .y_label_formatter(&|v| format!("{v:.0}"))
         .draw()
         .map_err(|x| e(&x))?;
-    if let Some(b) = band {
-        let grey = RGBColor(150, 150, 150);
+    for band in bands {
+        let b = band.band;
+        let shade = RGBColor(band.shade.0, band.shade.1, band.shade.2);
+        let line = RGBColor(band.line.0, band.line.1, band.line.2);
         let fill = |lo: &[f64], hi: &[f64]| -> Vec<(f64, f64)> {
             let mut poly: Vec<(f64, f64)> =
                 b.freqs_hz.iter().cloned().zip(hi.iter().cloned()).collect();
@@ -318,31 +356,31 @@ fn draw_comparison<DB: DrawingBackend>(
         };
         mag.draw_series(std::iter::once(Polygon::new(
             fill(&b.mag[0], &b.mag[2]),
-            grey.mix(0.3),
+            shade.mix(0.3),
         )))
         .map_err(|x| e(&x))?
-        .label("measured min-max")
+        .label(format!("{} min-max", band.label))
         .legend(move |(x, y)| {
-            Rectangle::new([(x, y - 5), (x + 20, y + 5)], grey.mix(0.3).filled())
+            Rectangle::new([(x, y - 5), (x + 20, y + 5)], shade.mix(0.3).filled())
         });
         ph.draw_series(std::iter::once(Polygon::new(
             fill(&b.phase_deg[0], &b.phase_deg[2]),
-            grey.mix(0.3),
+            shade.mix(0.3),
         )))
         .map_err(|x| e(&x))?;
         mag.draw_series(LineSeries::new(
             b.freqs_hz.iter().cloned().zip(b.mag[1].iter().cloned()),
-            BLACK.stroke_width(2),
+            line.stroke_width(2),
         ))
         .map_err(|x| e(&x))?
-        .label("measured mean")
-        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
+        .label(format!("{} mean", band.label))
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], line.stroke_width(2)));
         ph.draw_series(LineSeries::new(
             b.freqs_hz
                 .iter()
                 .cloned()
                 .zip(b.phase_deg[1].iter().cloned()),
-            BLACK.stroke_width(2),
+            line.stroke_width(2),
         ))
         .map_err(|x| e(&x))?;
     }

@@ -1037,7 +1037,10 @@ fn palm_wm_rigid(b: &mut Builder<'_>, g: &HandGeometry) {
 fn palm_wm_flexible(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandError> {
     let (lb, lt) = (g.palm_bone, g.palm_tissue);
     // The box generator spans [0, l]: the mesh frame is shifted by half the edges.
-    let h = b.p.v("mesh.element_size");
+    // The palm has its own mesh size and cutoff: at the fingers' settings its block has
+    // about 300 000 FE DOFs and 11 800 modes below 1500 Hz (the parameter file gives the
+    // truncation check behind the defaults).
+    let h = b.p.v("palm.element_size");
     let half = Vector3::new(0.5 * lt[0], 0.5 * lt[1], 0.5 * lt[2]);
     let cmin = [
         half.x - 0.5 * lb[0],
@@ -1088,7 +1091,7 @@ fn palm_wm_flexible(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandErr
                 position: Some([half.x, half.y, 0.0]),
             },
         ],
-        max_freq_hz: b.p.v("reduction.cutoff"),
+        max_freq_hz: b.p.v("palm.cutoff"),
         damping: Damping::ConstantRatio {
             ratio: b.p.v("tissue.damping_ratio"),
         },

@@ -300,12 +300,18 @@ fn check_memory(
         );
         let need = 2.0 * 8.0 * dofs * modes;
         if need > avail {
+            // The palm has its own mesh size and cutoff keys.
+            let (size_key, cutoff_key) = if w.body == "palm_wm" {
+                ("palm.element_size", "palm.cutoff")
+            } else {
+                ("mesh.element_size", "reduction.cutoff")
+            };
             return Err(HandError::Reduction {
                 body: w.body.clone(),
                 message: format!(
                     "about {modes:.0} modes below {} Hz (Weyl's estimate) on {dofs:.0} FE DOFs need \
                      about {:.1} GB for the mode shapes, more than the {:.1} GB available; raise \
-                     mesh.element_size, lower reduction.cutoff (modes grow as cutoff^3) or use a \
+                     {size_key}, lower {cutoff_key} (modes grow as cutoff^3) or use a \
                      stiffer tissue.youngs_modulus (modes fall as E^-1.5)",
                     w.spec.max_freq_hz,
                     need / 1e9,

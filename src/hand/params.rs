@@ -407,6 +407,20 @@ fn palm(s: &mut Vec<ParamSpec>) {
     ] {
         add(s, &format!("palm.{k}"), "m", Range::Positive, d);
     }
+    add(
+        s,
+        "palm.element_size",
+        "m",
+        Range::Positive,
+        "target element size of the palm wobbling mass's mesh (its own: the block is about twenty finger segments' volume)",
+    );
+    add(
+        s,
+        "palm.cutoff",
+        "Hz",
+        Range::Positive,
+        "keep every fixed-interface mode of the palm wobbling mass below this frequency (its own cutoff; the residual vectors follow reduction.residual_vectors)",
+    );
     bushing(s, "palm");
 }
 
@@ -810,6 +824,20 @@ impl HandParams {
                     "`palm.{b}` = {vb} m is not smaller than `palm.{o}` = {vo} m: the palm bone must lie inside its wobbling mass"
                 )));
             }
+        }
+        let wall = [
+            ("length", "bone_length"),
+            ("width", "bone_width"),
+            ("thickness", "bone_thickness"),
+        ]
+        .iter()
+        .map(|(o, b)| 0.5 * (self.v(&format!("palm.{o}")) - self.v(&format!("palm.{b}"))))
+        .fold(f64::INFINITY, f64::min);
+        let h = self.v("palm.element_size");
+        if h > 2.0 * wall {
+            return Err(self.inconsistent(format!(
+                "`palm.element_size` = {h} m is more than twice the thinnest wall of the palm wobbling mass around its bone ({wall} m): the wall would not be meshed"
+            )));
         }
         let (f0, f1, df) = (
             self.v("rig.f_min"),

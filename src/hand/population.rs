@@ -312,8 +312,9 @@ pub fn run_population(
 }
 
 /// Writes `population.csv` (`member,freq_hz,rigid_mag,rigid_phase_deg,flexible_mag,flexible_phase_deg`)
-/// and `population.svg`/`.png` (every member's rigid and flexible |Z| and phase, with the
-/// measured band when given); returns the files written.
+/// and `population.svg`/`.png` (each variant's population band — pointwise min–max of |Z|
+/// and phase over the members, shaded, with the mean as a line — beside the measured band
+/// when given); returns the files written.
 pub fn write_population(
     dir: &Path,
     runs: &[MemberRun],
@@ -332,21 +333,87 @@ pub fn write_population(
         }
         Ok(())
     })?;
-    let names: Vec<(String, &crate::biodyn::FrequencyResponse)> = runs
-        .iter()
-        .flat_map(|r| {
-            [
-                (format!("rigid {}", r.member.name), &r.rigid.impedance),
-                (format!("flexible {}", r.member.name), &r.flexible.impedance),
-            ]
-        })
-        .collect();
-    let curves: Vec<(&str, &crate::biodyn::FrequencyResponse)> =
-        names.iter().map(|(n, z)| (n.as_str(), *z)).collect();
+    use crate::biodyn::plot::Band;
+    let rigid: Vec<_> = runs.iter().map(|r| &r.rigid.impedance).collect();
+    let flexible: Vec<_> = runs.iter().map(|r| &r.flexible.impedance).collect();
+    let (rigid_band, flexible_band) = (members_band(&rigid), members_band(&flexible));
+    let mut bands = Vec::new();
+    if let Some(b) = band {
+        bands.push(Band {
+            label: "measured",
+            band: b,
+            shade: (150, 150, 150),
+            line: (0, 0, 0),
+        });
+    }
     let (svg, png) = (dir.join("population.svg"), dir.join("population.png"));
-    crate::biodyn::plot::plot_comparison(Some(&svg), Some(&png), title, &curves, band)
-        .map_err(|e| HandError::Option(e.to_string()))?;
+    match (&rigid_band, &flexible_band) {
+        (Some(r), Some(f)) => {
+            bands.push(Band {
+                label: "rigid",
+                band: r,
+                shade: (0, 0, 255),
+                line: (0, 0, 255),
+            });
+            bands.push(Band {
+                label: "flexible",
+                band: f,
+                shade: (255, 0, 0),
+                line: (255, 0, 0),
+            });
+            crate::biodyn::plot::plot_bands(Some(&svg), Some(&png), title, &[], &bands)
+        }
+        // Members on different frequency grids (never from `run_population`): one curve each.
+        _ => {
+            let names: Vec<(String, &crate::biodyn::FrequencyResponse)> = runs
+                .iter()
+                .flat_map(|r| {
+                    [
+                        (format!("rigid {}", r.member.name), &r.rigid.impedance),
+                        (format!("flexible {}", r.member.name), &r.flexible.impedance),
+                    ]
+                })
+                .collect();
+            let curves: Vec<(&str, &crate::biodyn::FrequencyResponse)> =
+                names.iter().map(|(n, z)| (n.as_str(), *z)).collect();
+            crate::biodyn::plot::plot_bands(Some(&svg), Some(&png), title, &curves, &bands)
+        }
+    }
+    .map_err(|e| HandError::Option(e.to_string()))?;
     Ok(vec![csv, svg, png])
+}
+
+/// The pointwise minimum, mean and maximum of |Z| and of its phase over the members' responses
+/// (the population band of one variant); `None` when there is none or their frequency grids
+/// differ.
+pub fn members_band(
+    responses: &[&crate::biodyn::FrequencyResponse],
+) -> Option<crate::biodyn::plot::MeasuredBand> {
+    let first = responses.first()?;
+    let f = first.freqs_hz().to_vec();
+    if f.is_empty() || responses.iter().any(|r| r.freqs_hz() != f.as_slice()) {
+        return None;
+    }
+    let stats = |columns: Vec<Vec<f64>>| -> [Vec<f64>; 3] {
+        let n = columns.len() as f64;
+        let at = |i: usize| columns.iter().map(move |c| c[i]);
+        [
+            (0..f.len())
+                .map(|i| at(i).fold(f64::INFINITY, f64::min))
+                .collect(),
+            (0..f.len()).map(|i| at(i).sum::<f64>() / n).collect(),
+            (0..f.len())
+                .map(|i| at(i).fold(f64::NEG_INFINITY, f64::max))
+                .collect(),
+        ]
+    };
+    let mag = stats(responses.iter().map(|r| r.magnitude()).collect());
+    let phase_deg = stats(responses.iter().map(|r| r.phase_deg()).collect());
+    Some(crate::biodyn::plot::MeasuredBand {
+        freqs_hz: f,
+        mag,
+        phase_deg,
+    })
 }
 
 /// The `population` entry of `summary.json`: per member its size, finger mass and each

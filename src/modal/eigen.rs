@@ -1030,10 +1030,13 @@ impl<'a> Slicer<'a> {
         let kk = self.found.len();
         let shapes = Mat::<f64>::from_fn(n, kk, |i, j| self.found[j].vector[i]);
         let eigenvalues: Vec<f64> = self.found.iter().map(|p| p.lambda).collect();
-        let res = self.found.iter().fold(Residuals::default(), |a, p| Residuals {
-            relative: a.relative.max(p.residual.relative),
-            backward: a.backward.max(p.residual.backward),
-        });
+        let res = self
+            .found
+            .iter()
+            .fold(Residuals::default(), |a, p| Residuals {
+                relative: a.relative.max(p.residual.relative),
+                backward: a.backward.max(p.residual.backward),
+            });
         self.stats.max_relative_residual = res.relative;
         self.stats.max_backward_error = res.backward;
         self.stats.time.total_s = self.t_start.elapsed().as_secs_f64();
