@@ -126,3 +126,48 @@ fn unknown_names_in_set_and_get_are_errors() {
     p.set("tissue.youngs_modulus", 1e10).unwrap();
     assert_eq!(p.get("tissue.youngs_modulus").unwrap(), 1e10);
 }
+
+/// Several keys set together are checked for consistency once, on the whole new set (a bone
+/// and its wobbling mass grown one key at a time pass through a state where the bone sticks
+/// out); a refused set changes nothing.
+#[test]
+fn set_many_checks_consistency_on_the_whole_set_and_is_all_or_nothing() {
+    let p = HandParams::defaults();
+    let (w, bw) = (
+        p.get("palm.width").unwrap(),
+        p.get("palm.bone_width").unwrap(),
+    );
+    // Growing the bone first, alone, is refused (its wall would be too thin to mesh)…
+    let mut one = p.clone();
+    assert!(one.set("palm.bone_width", 1.2 * bw).is_err());
+    assert_eq!(one.values(), p.values());
+    // …together with its wobbling mass it is fine.
+    let mut both = p.clone();
+    both.set_many(&[
+        ("palm.bone_width".to_string(), 1.2 * bw),
+        ("palm.width".to_string(), 1.2 * w),
+    ])
+    .unwrap();
+    assert_eq!(both.get("palm.bone_width").unwrap(), 1.2 * bw);
+    assert_eq!(both.get("palm.width").unwrap(), 1.2 * w);
+    // A set that ends inconsistent, or names an unknown key, changes nothing.
+    let mut bad = p.clone();
+    let e = bad
+        .set_many(&[
+            ("palm.width".to_string(), 1.2 * w),
+            ("palm.bone_width".to_string(), 2.0 * w),
+        ])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("palm"), "{e}");
+    assert_eq!(bad.values(), p.values());
+    let e = bad
+        .set_many(&[
+            ("palm.width".to_string(), 1.2 * w),
+            ("palm.widht".to_string(), 1.0),
+        ])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("palm.widht"), "{e}");
+    assert_eq!(bad.values(), p.values());
+}

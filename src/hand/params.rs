@@ -737,23 +737,7 @@ impl HandParams {
 
     /// Sets a parameter (checked against its range and the consistency rules).
     pub fn set(&mut self, key: &str, value: f64) -> Result<(), ParamError> {
-        let schema = schema();
-        let Some(p) = schema.iter().find(|p| p.key == key) else {
-            return Err(ParamError::UnknownName {
-                key: key.to_string(),
-                hint: hint(key, &schema),
-            });
-        };
-        if let Some(reason) = p.range.check(value) {
-            return Err(ParamError::Invalid {
-                path: self.source.clone(),
-                line: 0,
-                key: key.to_string(),
-                value: value.to_string(),
-                unit: p.unit,
-                reason,
-            });
-        }
+        self.check_value(key, value)?;
         let old = self.values.insert(key.to_string(), value);
         if let Err(e) = self.check_consistency() {
             if let Some(o) = old {
@@ -762,6 +746,47 @@ impl HandParams {
             return Err(e);
         }
         Ok(())
+    }
+
+    /// Sets several parameters together, like [`Self::set`] for each (names and ranges
+    /// checked one by one) but with the geometric consistency checked once, on the whole new
+    /// set: scaling a wobbling mass and its bone one key at a time passes through states
+    /// where the bone sticks out. On an error nothing is changed.
+    pub fn set_many(&mut self, values: &[(String, f64)]) -> Result<(), ParamError> {
+        for (key, value) in values {
+            self.check_value(key, *value)?;
+        }
+        let before = self.values.clone();
+        for (key, value) in values {
+            self.values.insert(key.to_string(), *value);
+        }
+        if let Err(e) = self.check_consistency() {
+            self.values = before;
+            return Err(e);
+        }
+        Ok(())
+    }
+
+    /// Refuses an unknown key or a value outside the key's range.
+    fn check_value(&self, key: &str, value: f64) -> Result<(), ParamError> {
+        let schema = schema();
+        let Some(p) = schema.iter().find(|p| p.key == key) else {
+            return Err(ParamError::UnknownName {
+                key: key.to_string(),
+                hint: hint(key, &schema),
+            });
+        };
+        match p.range.check(value) {
+            Some(reason) => Err(ParamError::Invalid {
+                path: self.source.clone(),
+                line: 0,
+                key: key.to_string(),
+                value: value.to_string(),
+                unit: p.unit,
+                reason,
+            }),
+            None => Ok(()),
+        }
     }
 
     /// All parameters as (key, value), in key order.

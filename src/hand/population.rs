@@ -80,20 +80,23 @@ pub fn member_params(p: &HandParams, member: &Member) -> Result<HandParams, Hand
     let sl = member.hand_length_m / p.v("population.reference_hand_length");
     let sb = member.hand_breadth_m / p.v("population.reference_hand_breadth");
     let mut q = p.clone();
-    let keys: Vec<(String, f64)> = p.values().iter().map(|(k, v)| (k.clone(), *v)).collect();
-    for (k, v) in keys {
-        let s = match scaling_of(&k) {
-            Some('L') => sl,
-            Some('B') => sb,
-            _ => continue,
-        };
-        q.set(&k, v * s).map_err(|e| {
-            HandError::Option(format!(
-                "population member `{}` (hand length {} m, breadth {} m): {e}",
-                member.name, member.hand_length_m, member.hand_breadth_m
-            ))
-        })?;
-    }
+    let scaled: Vec<(String, f64)> = p
+        .values()
+        .iter()
+        .filter_map(|(k, v)| match scaling_of(k) {
+            Some('L') => Some((k.clone(), v * sl)),
+            Some('B') => Some((k.clone(), v * sb)),
+            _ => None,
+        })
+        .collect();
+    // All together: one key at a time would pass through states where a bone sticks out of
+    // its wobbling mass.
+    q.set_many(&scaled).map_err(|e| {
+        HandError::Option(format!(
+            "population member `{}` (hand length {} m, breadth {} m): {e}",
+            member.name, member.hand_length_m, member.hand_breadth_m
+        ))
+    })?;
     Ok(q)
 }
 
