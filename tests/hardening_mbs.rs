@@ -881,3 +881,85 @@ j = "tube.bone"
     let damped = check_damped_roots(&text, dir.path());
     assert!(damped.len() >= 30, "{}", damped.len());
 }
+
+/// A model whose reductions are cached builds its flexible bodies from the caches side by
+/// side (the file source's prefetch): the second build reports both bodies as cached and
+/// gives exactly the bodies of the first build, which reduced them; a cache that no longer
+/// matches its reduction (another material) is reduced again, not taken.
+#[test]
+fn cached_flexible_bodies_are_prefetched_and_equal_the_fresh_reductions() {
+    use modalflex::mbs::bodies::BodyKind;
+    use modalflex::mbs::model::{FileFlexSource, parse_model};
+    let mesh = Path::new(env!("CARGO_MANIFEST_DIR")).join("meshes/gmsh-tube-o2-v41.msh");
+    let dir = tempfile::tempdir().unwrap();
+    let body = |name: &str, cache: &str, e: f64| {
+        format!(
+            r#"
+[[bodies]]
+name = "{name}"
+type = "flexible"
+{cache}
+
+[bodies.reduction]
+mesh = "{}"
+max_freq_hz = 1500.0
+keep_shapes = false
+
+[bodies.reduction.material]
+youngs_modulus = {e:e}
+poisson_ratio = 0.45
+density = 1050.0
+
+[[bodies.reduction.interfaces]]
+name = "bone"
+set = "bore"
+spider = "rigid"
+"#,
+            mesh.display()
+        )
+    };
+    let text = |e2: f64| {
+        format!(
+            "[model]\nname = \"two-tubes\"\n{}{}",
+            body("a", "cache = \"a.mfb\"", 1e6),
+            body("b", "", e2)
+        )
+    };
+    let build = |t: &str| {
+        let model = parse_model(t, Path::new("model.toml")).unwrap();
+        let mut src = FileFlexSource {
+            cache_dir: Some(dir.path().join("cache")),
+            ..Default::default()
+        };
+        let sys = model.build(dir.path(), &mut src).unwrap();
+        let flex: Vec<(Vec<f64>, faer::Mat<f64>, f64)> = sys
+            .bodies
+            .iter()
+            .filter_map(|b| match &b.kind {
+                BodyKind::Flexible(f) => Some((f.lambda.clone(), f.phi.clone(), f.mass.mass)),
+                _ => None,
+            })
+            .collect();
+        let cached: Vec<bool> = src.log.iter().map(|(_, c, _)| *c).collect();
+        (flex, cached)
+    };
+    let (first, c1) = build(&text(2e6));
+    assert_eq!(c1, [false, false]);
+    let (second, c2) = build(&text(2e6));
+    assert_eq!(c2, [true, true]);
+    assert_eq!(first.len(), 2);
+    for ((l1, p1, m1), (l2, p2, m2)) in first.iter().zip(&second) {
+        assert_eq!(l1, l2);
+        assert_eq!((p1 - p2).norm_max(), 0.0);
+        assert_eq!(m1, m2);
+    }
+    // Body `b` with another modulus: its default cache file is keyed by the new reduction,
+    // so it is reduced again; `a` still comes from its cache.
+    let (third, c3) = build(&text(3e6));
+    assert_eq!(c3, [true, false]);
+    let ratio = third[1].0[0] / first[1].0[0];
+    assert!(
+        (ratio - 1.5).abs() < 1e-6,
+        "eigenvalues scale with E: {ratio}"
+    );
+}

@@ -632,6 +632,11 @@ pub fn read_model(path: &Path) -> Result<ModelFile> {
 pub trait FlexSource {
     /// The flexible body for a `[[bodies]]` entry of type `flexible`.
     fn flexible(&mut self, spec: &BodySpec, base_dir: &Path) -> Result<Arc<FlexBody>>;
+
+    /// Called once with every flexible entry before the first [`Self::flexible`]: a source
+    /// may prepare bodies side by side here (the default does nothing). Errors are not
+    /// reported here: [`Self::flexible`] reports them for its body.
+    fn prefetch(&mut self, _specs: &[&BodySpec], _base_dir: &Path) {}
 }
 
 /// The default source: reads `mfb` files, or runs an embedded `reduction` (reusing its cache
@@ -643,14 +648,75 @@ pub struct FileFlexSource {
     pub cache_dir: Option<PathBuf>,
     /// For each flexible body: (name, whether it came from the cache, reduction seconds).
     pub log: Vec<(String, bool, f64)>,
+    /// Bodies read from their caches by [`FlexSource::prefetch`] and not yet handed out, by
+    /// body name, with their read time (s); empty outside a build.
+    pub ready: std::collections::BTreeMap<String, (Arc<FlexBody>, f64)>,
+}
+
+impl FileFlexSource {
+    /// The cache file of a reduction: its `cache` key, else one named by the reduction's
+    /// provenance key, so that bodies and models with the same reduction share one file.
+    fn cache_path(
+        &self,
+        spec: &BodySpec,
+        red: &crate::modal::build::ReductionSpec,
+        base_dir: &Path,
+    ) -> std::result::Result<PathBuf, String> {
+        Ok(match &spec.cache {
+            Some(c) => base_dir.join(c),
+            None => {
+                let key = red.key().map_err(|e| e.to_string())?;
+                self.cache_dir
+                    .clone()
+                    .unwrap_or_else(|| base_dir.join(".modalflex-cache"))
+                    .join(format!("{}.mfb", &key[..key.len().min(16)]))
+            }
+        })
+    }
+
+    /// A reduction's body when its cache file holds it (read and checked); `None` when it
+    /// must be reduced, or on any error (left to [`FlexSource::flexible`] to report).
+    fn cached_body(&self, spec: &BodySpec, base_dir: &Path) -> Option<(Arc<FlexBody>, f64)> {
+        let t = std::time::Instant::now();
+        let mut red = spec.reduction.clone()?;
+        if spec.mfb.is_some() {
+            return None;
+        }
+        red.resolve_paths(base_dir);
+        let cache = self.cache_path(spec, &red, base_dir).ok()?;
+        let rb = red.read_cached(&cache).ok()??;
+        let src = format!("{} (cache)", cache.display());
+        let fb = super::flexible::from_reduced_arc(&spec.name, Arc::new(rb), &src).ok()?;
+        Some((Arc::new(fb), t.elapsed().as_secs_f64()))
+    }
 }
 
 impl FlexSource for FileFlexSource {
+    /// Reads the bodies whose reduction caches hold them side by side (reading and checking
+    /// the cached arrays' SHA-256 dominated a cached run of the whole flexible hand); the
+    /// reductions still to be made run one after the other in [`Self::flexible`].
+    fn prefetch(&mut self, specs: &[&BodySpec], base_dir: &Path) {
+        use rayon::prelude::*;
+        let this = &*self;
+        let ready: Vec<(String, (Arc<FlexBody>, f64))> = specs
+            .par_iter()
+            .filter_map(|spec| {
+                this.cached_body(spec, base_dir)
+                    .map(|b| (spec.name.clone(), b))
+            })
+            .collect();
+        self.ready.extend(ready);
+    }
+
     fn flexible(&mut self, spec: &BodySpec, base_dir: &Path) -> Result<Arc<FlexBody>> {
         let ferr = |m: String| MbsError::Flexible {
             body: spec.name.clone(),
             message: m,
         };
+        if let Some((fb, seconds)) = self.ready.remove(&spec.name) {
+            self.log.push((spec.name.clone(), true, seconds));
+            return Ok(fb);
+        }
         match (&spec.mfb, &spec.reduction) {
             (Some(_), Some(_)) => Err(ferr("give `mfb` or `reduction`, not both".into())),
             (None, None) => Err(ferr(
@@ -670,18 +736,7 @@ impl FlexSource for FileFlexSource {
             (None, Some(red)) => {
                 let mut red = red.clone();
                 red.resolve_paths(base_dir);
-                // Default cache file: named by the reduction's provenance key, so bodies and
-                // models with the same reduction share one file.
-                let cache = match &spec.cache {
-                    Some(c) => base_dir.join(c),
-                    None => {
-                        let key = red.key().map_err(|e| ferr(e.to_string()))?;
-                        self.cache_dir
-                            .clone()
-                            .unwrap_or_else(|| base_dir.join(".modalflex-cache"))
-                            .join(format!("{}.mfb", &key[..key.len().min(16)]))
-                    }
-                };
+                let cache = self.cache_path(spec, &red, base_dir).map_err(ferr)?;
                 if let Some(d) = cache.parent() {
                     std::fs::create_dir_all(d).map_err(|source| MbsError::Io {
                         path: d.to_path_buf(),
@@ -789,6 +844,12 @@ impl ModelFile {
         if let Some(s) = &self.statics {
             s.validate()?;
         }
+        let flexible: Vec<&BodySpec> = self
+            .bodies
+            .iter()
+            .filter(|bs| bs.kind == "flexible")
+            .collect();
+        flex.prefetch(&flexible, base_dir);
         for bs in &self.bodies {
             add_body_spec(&mut b, bs, base_dir, flex)?;
         }

@@ -503,6 +503,24 @@ impl ReductionSpec {
         Ok(cache_holds(cache, &self.key()?))
     }
 
+    /// The body of this spec from `cache` (a `.mfb` path, read and checked) when its
+    /// provenance key matches, with the spec's damping; `None` when the cache does not hold
+    /// it (nothing is reduced).
+    pub fn read_cached(&self, cache: &Path) -> Result<Option<ReducedBody>, BuildError> {
+        self.from_cache(cache, &self.key()?)
+    }
+
+    /// [`Self::read_cached`] with the key known.
+    fn from_cache(&self, cache: &Path, key: &str) -> Result<Option<ReducedBody>, BuildError> {
+        if cache.exists()
+            && let Ok(body) = super::mfb::read(cache, &super::mfb::ReadOptions::default())
+            && body.provenance().key_sha256 == key
+        {
+            return Ok(Some(body.with_damping(self.damping.clone())?));
+        }
+        Ok(None)
+    }
+
     /// The body of this spec from `cache` (a `.mfb` path) when its provenance key matches,
     /// else a fresh reduction written to `cache` (atomically). Returns the body and whether
     /// it came from the cache. The damping of the spec is applied either way.
@@ -526,11 +544,8 @@ impl ReductionSpec {
         eigen: &EigenOptions,
     ) -> Result<(ReducedBody, bool), BuildError> {
         let key = self.key_for(mesh, mesh_sha256)?;
-        if cache.exists()
-            && let Ok(body) = super::mfb::read(cache, &super::mfb::ReadOptions::default())
-            && body.provenance().key_sha256 == key
-        {
-            return Ok((body.with_damping(self.damping.clone())?, true));
+        if let Some(body) = self.from_cache(cache, &key)? {
+            return Ok((body, true));
         }
         let body = self.reduce_mesh_in_memory(mesh, mesh_sha256, eigen)?;
         super::mfb::write(&body, cache)?;
