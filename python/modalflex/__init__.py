@@ -17,6 +17,7 @@ from typing import Dict, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 from . import _native
+from . import hand  # noqa: E402,F401  (modalflex.hand.params)
 
 __version__ = _native.__version__
 
@@ -165,9 +166,17 @@ class ReducedBody:
         """Writes the body as a ``.mfb`` file (atomically; ``modalflex inspect`` reads it)."""
         self._native.save(os.fspath(path))
 
+    def __reduce__(self):
+        return (_body_from_bytes, (bytes(self._native.to_bytes()),))
+
     def __repr__(self) -> str:
         return (f"ReducedBody({self._native.n_coordinates()} coordinates, mass {self.mass:.6g} kg, "
                 f"interfaces {self.interfaces})")
+
+
+@_translated
+def _body_from_bytes(b: bytes) -> ReducedBody:
+    return ReducedBody(_native.body_from_bytes(b))
 
 
 @_translated

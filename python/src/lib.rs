@@ -205,6 +205,51 @@ impl NativeBody {
         py.detach(|| mfb::write(&self.body, &path))
             .map_err(|e| err("file", e))
     }
+    /// The body's `.mfb` bytes (for pickling: a body travels as its file).
+    fn to_bytes<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyBytes>> {
+        static COUNTER: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let n = COUNTER.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let path =
+            std::env::temp_dir().join(format!("modalflex-pickle-{}-{n}.mfb", std::process::id()));
+        let bytes = py
+            .detach(|| {
+                mfb::write(&self.body, &path).map_err(|e| e.to_string())?;
+                let b = std::fs::read(&path).map_err(|e| e.to_string());
+                let _ = std::fs::remove_file(&path);
+                b
+            })
+            .map_err(|e| err("file", e))?;
+        Ok(PyBytes::new(py, &bytes))
+    }
+}
+
+/// A body from `.mfb` bytes (the inverse of `NativeBody.to_bytes`; every array checked).
+#[pyfunction]
+fn body_from_bytes(bytes: &[u8]) -> PyResult<NativeBody> {
+    let body = mfb::from_bytes(bytes, "<bytes>", &ReadOptions::default()).map_err(input)?;
+    Ok(NativeBody { body })
+}
+
+/// The hand's parameters: (key, value, unit, description) in file order, from `path` or
+/// the built-in defaults.
+#[pyfunction]
+#[pyo3(signature = (path=None))]
+fn hand_params(path: Option<PathBuf>) -> PyResult<Vec<(String, f64, String, String)>> {
+    use modalflex::hand::{HandParams, schema};
+    let p = match &path {
+        Some(f) => HandParams::from_file(f).map_err(|e| {
+            let kind = if f.exists() { "input" } else { "file" };
+            err(kind, e)
+        })?,
+        None => HandParams::defaults(),
+    };
+    Ok(schema()
+        .into_iter()
+        .map(|s| {
+            let v = p.get(&s.key).unwrap_or(f64::NAN);
+            (s.key, v, s.unit.to_string(), s.doc)
+        })
+        .collect())
 }
 
 /// Reads a `.mfb` body file (every array checked against its SHA-256).
@@ -302,6 +347,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(modes, m)?)?;
     m.add_function(wrap_pyfunction!(reduce, m)?)?;
     m.add_function(wrap_pyfunction!(load_body, m)?)?;
+    m.add_function(wrap_pyfunction!(body_from_bytes, m)?)?;
+    m.add_function(wrap_pyfunction!(hand_params, m)?)?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

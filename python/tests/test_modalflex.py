@@ -107,3 +107,24 @@ def test_run_returns_the_summary_the_cli_writes(tmp_path):
     c = json.loads((tmp_path / "cli" / "summary.json").read_text())
     for k in ["model", "bodies", "dofs", "analysis"]:
         assert s[k] == c[k], k
+
+
+def test_bodies_pickle_as_their_mfb_bytes(tube):
+    body = mf.reduce(mf.read_mesh(tube), {"bone": "bore"}, youngs=1e6, max_freq=1500,
+                     keep_shapes=False)
+    again = pickle.loads(pickle.dumps(body))
+    np.testing.assert_array_equal(again.K, body.K)
+    np.testing.assert_array_equal(again.M, body.M)
+    assert again.interfaces == body.interfaces and again.mass == body.mass
+
+
+def test_hand_params_equal_the_cli_listing():
+    p = mf.hand.params()
+    r = cli("hand", "params")
+    count = int(r.stdout.strip().splitlines()[-1].split()[0])
+    assert len(p) == count
+    line = next(l for l in r.stdout.splitlines() if l.split()[:1] == ["tissue.youngs_modulus"])
+    assert p["tissue.youngs_modulus"]["value"] == float(line.split()[1])
+    assert p["tissue.youngs_modulus"]["unit"] == "Pa"
+    with pytest.raises(mf.FileError):
+        mf.hand.params("/nonexistent/hand.toml")
