@@ -189,22 +189,28 @@ def load_body(path: os.PathLike | str) -> ReducedBody:
 def reduce(mesh: Mesh, interfaces: Mapping[str, str], patches: Optional[Mapping[str, str]] = None,
            youngs: float = 1e6, poisson: float = 0.45, density: float = 1050.0,
            max_freq: float = 1500.0, residual_vectors: int = 1,
-           damping_ratio: float = 0.05, keep_shapes: bool = True) -> ReducedBody:
+           damping: float = 0.05, keep_shapes: bool = True) -> ReducedBody:
     """Craig–Bampton reduction: ``interfaces`` maps interface names to node sets (rigid RBE2
     spiders), ``patches`` defines extra node sets by selector (``"box:X0,X1,Y0,Y1,Z0,Z1"`` in
     m or ``"sector:TH0,TH1,Z0,Z1"``, degrees and m, on ``outer``); every fixed-interface mode
-    below ``max_freq`` (Hz) plus ``residual_vectors`` blocks of residual vectors; constant
-    modal damping ratio ``damping_ratio``; ``keep_shapes=False`` leaves the mode shapes at every
+    below ``max_freq`` (Hz) plus ``residual_vectors`` blocks of residual vectors; ``damping``
+    is the constant modal damping ratio of every elastic mode; ``keep_shapes=False`` leaves the mode shapes at every
     node out (much smaller files). The same defaults as ``modalflex reduce``. The GIL is
     released while it runs."""
     return ReducedBody(_native.reduce(mesh._native, list(interfaces.items()), dict(patches or {}),
                                       float(youngs), float(poisson), float(density),
-                                      float(max_freq), int(residual_vectors), float(damping_ratio),
+                                      float(max_freq), int(residual_vectors), float(damping),
                                       bool(keep_shapes)))
 
 
 @_translated
-def run(model: os.PathLike | str, output: os.PathLike | str) -> dict:
-    """Runs a multibody model file (TOML) into the folder ``output``; returns its summary (the
-    ``summary.json`` it writes) as a dict."""
+def run(model: os.PathLike | str, output: Optional[os.PathLike | str] = None) -> dict:
+    """Runs a multibody model file (TOML) into the folder ``output`` (default: a temporary
+    folder, removed afterwards); returns its summary (the ``summary.json`` it writes) as a
+    dict."""
+    if output is None:
+        import tempfile
+
+        with tempfile.TemporaryDirectory() as d:
+            return json.loads(_native.run(os.fspath(model), d))
     return json.loads(_native.run(os.fspath(model), os.fspath(output)))

@@ -107,6 +107,7 @@ def test_run_returns_the_summary_the_cli_writes(tmp_path):
     c = json.loads((tmp_path / "cli" / "summary.json").read_text())
     for k in ["model", "bodies", "dofs", "analysis"]:
         assert s[k] == c[k], k
+    assert mf.run(model)["dofs"] == c["dofs"]
 
 
 def test_bodies_pickle_as_their_mfb_bytes(tube):

@@ -173,6 +173,8 @@ pub struct Band<'a> {
     pub shade: (u8, u8, u8),
     /// RGB of the mean line.
     pub line: (u8, u8, u8),
+    /// Unit of the magnitudes (labels the axis when no curve is drawn).
+    pub unit: &'a str,
 }
 
 /// Draws magnitude (top) and phase (bottom, degrees) of the named curves over a logarithmic
@@ -185,12 +187,14 @@ pub fn plot_comparison(
     curves: &[(&str, &FrequencyResponse)],
     band: Option<&MeasuredBand>,
 ) -> Result<()> {
+    let unit = curves.first().map_or("", |c| c.1.kind().unit());
     let bands: Vec<Band<'_>> = band
         .map(|b| Band {
             label: "measured",
             band: b,
             shade: (150, 150, 150),
             line: (0, 0, 0),
+            unit,
         })
         .into_iter()
         .collect();
@@ -270,8 +274,10 @@ fn draw_comparison<DB: DrawingBackend>(
     let nonempty: Vec<_> = curves.iter().filter(|c| !c.1.is_empty()).collect();
     let unit = match nonempty.first() {
         Some(first) => first.1.kind().unit(),
-        None if !bands.is_empty() => "N*s/m",
-        None => return Err("nothing to plot".into()),
+        None => match bands.first() {
+            Some(b) => b.unit,
+            None => return Err("nothing to plot".into()),
+        },
     };
     let (mut f0, mut f1) = (f64::INFINITY, f64::NEG_INFINITY);
     let (mut mmax, mut pmin, mut pmax) = (0.0f64, f64::INFINITY, f64::NEG_INFINITY);

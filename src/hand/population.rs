@@ -340,6 +340,7 @@ pub fn write_population(
     let rigid: Vec<_> = runs.iter().map(|r| &r.rigid.impedance).collect();
     let flexible: Vec<_> = runs.iter().map(|r| &r.flexible.impedance).collect();
     let (rigid_band, flexible_band) = (members_band(&rigid), members_band(&flexible));
+    let unit = rigid.first().map_or("", |z| z.kind().unit());
     let mut bands = Vec::new();
     if let Some(b) = band {
         bands.push(Band {
@@ -347,6 +348,7 @@ pub fn write_population(
             band: b,
             shade: (150, 150, 150),
             line: (0, 0, 0),
+            unit,
         });
     }
     let (svg, png) = (dir.join("population.svg"), dir.join("population.png"));
@@ -357,12 +359,14 @@ pub fn write_population(
                 band: r,
                 shade: (0, 0, 255),
                 line: (0, 0, 255),
+                unit,
             });
             bands.push(Band {
                 label: "flexible",
                 band: f,
                 shade: (255, 0, 0),
                 line: (255, 0, 0),
+                unit,
             });
             crate::biodyn::plot::plot_bands(Some(&svg), Some(&png), title, &[], &bands)
         }

@@ -664,14 +664,16 @@ impl FileFlexSource {
     ) -> std::result::Result<PathBuf, String> {
         Ok(match &spec.cache {
             Some(c) => base_dir.join(c),
-            None => {
-                let key = red.key().map_err(|e| e.to_string())?;
-                self.cache_dir
-                    .clone()
-                    .unwrap_or_else(|| base_dir.join(".modalflex-cache"))
-                    .join(format!("{}.mfb", &key[..key.len().min(16)]))
-            }
+            None => self.default_cache(&red.key().map_err(|e| e.to_string())?, base_dir),
         })
+    }
+
+    /// The cache file named by a reduction's provenance key (no `cache` key given).
+    fn default_cache(&self, key: &str, base_dir: &Path) -> PathBuf {
+        self.cache_dir
+            .clone()
+            .unwrap_or_else(|| base_dir.join(".modalflex-cache"))
+            .join(format!("{}.mfb", &key[..key.len().min(16)]))
     }
 
     /// A reduction's body when its cache file holds it (read and checked); `None` when it
@@ -683,8 +685,14 @@ impl FileFlexSource {
             return None;
         }
         red.resolve_paths(base_dir);
-        let cache = self.cache_path(spec, &red, base_dir).ok()?;
-        let rb = red.read_cached(&cache).ok()??;
+        // The key once (it reads and hashes the mesh): it names the default cache file and
+        // checks the cached body.
+        let key = red.key().ok()?;
+        let cache = match &spec.cache {
+            Some(c) => base_dir.join(c),
+            None => self.default_cache(&key, base_dir),
+        };
+        let rb = red.read_cached_with_key(&cache, &key).ok()??;
         let src = format!("{} (cache)", cache.display());
         let fb = super::flexible::from_reduced_arc(&spec.name, Arc::new(rb), &src).ok()?;
         Some((Arc::new(fb), t.elapsed().as_secs_f64()))

@@ -507,11 +507,15 @@ impl ReductionSpec {
     /// provenance key matches, with the spec's damping; `None` when the cache does not hold
     /// it (nothing is reduced).
     pub fn read_cached(&self, cache: &Path) -> Result<Option<ReducedBody>, BuildError> {
-        self.cached_with_key(cache, &self.key()?)
+        self.read_cached_with_key(cache, &self.key()?)
     }
 
-    /// [`Self::read_cached`] with the key known.
-    fn cached_with_key(&self, cache: &Path, key: &str) -> Result<Option<ReducedBody>, BuildError> {
+    /// [`Self::read_cached`] with this spec's key ([`Self::key`]) already computed.
+    pub fn read_cached_with_key(
+        &self,
+        cache: &Path,
+        key: &str,
+    ) -> Result<Option<ReducedBody>, BuildError> {
         if cache.exists()
             && let Ok(body) = super::mfb::read(cache, &super::mfb::ReadOptions::default())
             && body.provenance().key_sha256 == key
@@ -544,7 +548,7 @@ impl ReductionSpec {
         eigen: &EigenOptions,
     ) -> Result<(ReducedBody, bool), BuildError> {
         let key = self.key_for(mesh, mesh_sha256)?;
-        if let Some(body) = self.cached_with_key(cache, &key)? {
+        if let Some(body) = self.read_cached_with_key(cache, &key)? {
             return Ok((body, true));
         }
         let body = self.reduce_mesh_in_memory(mesh, mesh_sha256, eigen)?;

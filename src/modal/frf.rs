@@ -350,9 +350,6 @@ impl FullModel {
         freqs_hz: &[f64],
         damping: &Damping,
     ) -> Result<Vec<Mat<c64>>, FrfError> {
-        damping
-            .validate()
-            .map_err(|e| FrfError::Damping(e.to_string()))?;
         let (k, m, rows, coeffs) = self.prepare(fixed, dofs, damping)?;
         let solver = SymmetricSweep::new(&k, &m, coeffs)?;
         // One frequency per rayon task, each factorisation sequential (nested parallelism
@@ -402,6 +399,9 @@ impl FullModel {
         FrfError,
     > {
         check_dofs(self.n_interfaces, fixed, dofs)?;
+        damping
+            .validate()
+            .map_err(|e| FrfError::Damping(e.to_string()))?;
         let coeffs = DampingCoeffs::of(damping)?;
         let (k, m, map) = self.held(fixed)?;
         let rows: Vec<usize> = dofs.iter().map(|&d| map[self.n_interior + d]).collect();
