@@ -524,7 +524,7 @@ fn fit_cli_sequential_from_previous_model() {
     assert!(stderr(&o).contains("must be smaller"), "{}", stderr(&o));
 }
 
-/// Issue 10 item 9: a tiny step overflowed the point count, and release builds exited 0 with
+/// A tiny step overflowed the point count, and release builds exited 0 with
 /// a header-only CSV; the grid is now refused with a named error.
 #[test]
 fn a_frequency_grid_with_too_many_points_is_refused() {

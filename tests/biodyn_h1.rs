@@ -317,7 +317,7 @@ fn multisine_lines_schroeder_phases_and_h1() {
     assert_eq!(checked, lines);
     assert!(multisine(10.0, 500.0, 0.0, 1.0, fs, 1.0).is_err());
     assert!(multisine(10.0, 3000.0, 5.0, 1.0, fs, 1.0).is_err());
-    // Issue 10 item 9: a tiny step overflowed the line count (usize) instead of failing.
+    // A tiny step overflowed the line count (usize) instead of failing.
     let e = multisine(10.0, 500.0, 1e-300, 1.0, fs, 1.0)
         .unwrap_err()
         .to_string();

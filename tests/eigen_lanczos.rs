@@ -382,7 +382,7 @@ fn shift_exactly_on_an_eigenvalue_is_nudged_and_counts_consistently() {
     );
 }
 
-/// Issue 10 item 4: convergence was judged by the Lanczos bound on θ only and the true
+/// Convergence was judged by the Lanczos bound on θ only and the true
 /// residuals were reported but never checked (2.3e-6 seen with tol 1e-10 on a cube at block
 /// size 1). Every returned pair must now meet the stated threshold (`residual_tol`, 1e-6).
 #[test]

@@ -306,7 +306,7 @@ fn damaged_and_inverted_meshes_are_named() {
     assert_fails(dir.path(), &missing, &[], &["does-not-exist.msh"]);
 }
 
-/// Issue 10 item 8: `--export-matrices DIR` was created only after the solve, so a bad path
+/// `--export-matrices DIR` was created only after the solve, so a bad path
 /// failed after all the work; it is now checked before the mesh is even assembled.
 #[test]
 fn a_bad_export_directory_fails_before_any_work() {
@@ -331,7 +331,7 @@ fn a_bad_export_directory_fails_before_any_work() {
     );
 }
 
-/// Issue 10 item 10: `--max-freq 1e200` gave λ = inf and "singular at sigma = inf".
+/// `--max-freq 1e200` gave λ = inf and "singular at sigma = inf".
 #[test]
 fn an_overflowing_cutoff_is_refused_by_name() {
     let dir = tempfile::tempdir().unwrap();
@@ -346,7 +346,7 @@ fn an_overflowing_cutoff_is_refused_by_name() {
     assert!(!err.contains("assembled K and M"), "{err}");
 }
 
-/// Issue 10 item 3: `--count N` could keep one of two exactly paired modes (which one
+/// `--count N` could keep one of two exactly paired modes (which one
 /// depended on the seed) without a word; the cut is now reported with the count that keeps
 /// the whole cluster, in the report on stdout and in the JSON.
 #[test]

@@ -6,7 +6,7 @@
 #
 # Creates benches/compare/.venv (python3 -m venv) and installs requirements.txt on first use
 # (and again when requirements.txt changes); builds nothing. Arguments go to fe_scipy.py as
-# they are; its defaults are the test case:
+# they are; its defaults are the reference test case:
 #   MESH = <repo>/meshes/middle-phalanx-tet10.msh
 #   --youngs 1e6 --poisson 0.45 --density 1050 --fix bore --max-freq 1500
 #   --modalflex <repo>/target/release/modalflex

@@ -1249,7 +1249,7 @@ mod tests {
 
     #[test]
     fn missing_counts_refuse_to_go_negative() {
-        // Issue 10 item 6: `nu - found` wrapped in release builds when a refined mode fell
+        // `nu - found` wrapped in release builds when a refined mode fell
         // just below a checkpoint that did not count it.
         assert_eq!(missing_count(5, 3, 1.0).unwrap(), 2);
         let e = missing_count(2, 3, hz_to_lambda(100.0))

@@ -6,7 +6,7 @@
 //! compressed to supervariables (one per node, weighted by its number of free DOFs), ordered
 //! by METIS's `METIS_NodeND`, and expanded back with the DOFs of a node kept together, which
 //! also gives the supernodal factorisation dense 3-wide blocks. Measured on the Gmsh tubes of
-//! the issue-9 study (see `benches/compare/README.md`): the nested dissection factors faster
+//! the eigen-speed study of 2026-12-16 (see `benches/compare/README.md`): the nested dissection factors faster
 //! than AMD at every size from 6k DOFs up and stores fewer factor values from ~15k up.
 
 // Index loops over supervariables mirror the CSR arrays METIS takes.

@@ -6,7 +6,7 @@
 //! [`PANEL`] columns, each stored entry costs one index load for `PANEL` multiply-adds and
 //! the rows are independent (parallel without write conflicts). On the 6k-DOF tube this made
 //! the products about four times faster than `sparse_dense_matmul` (measured, `perf` profile
-//! in the issue-9 note).
+//! of 2026-12-16).
 
 use faer::sparse::SparseColMatRef;
 use faer::{MatMut, MatRef, Par};

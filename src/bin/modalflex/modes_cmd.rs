@@ -444,7 +444,7 @@ fn write_matrices(dir: &Path, model: &Model, mats: &Matrices) -> anyhow::Result<
     Ok(())
 }
 
-/// The `--json` document (keys are a contract: see the issue that introduced each).
+/// The `--json` document (its keys are a public contract: scripts read them).
 fn json_summary(
     a: &ModesArgs,
     opts: &Options,
