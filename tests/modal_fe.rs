@@ -401,8 +401,11 @@ fn soft_tissue_tube_has_over_a_thousand_modes_below_1500_hz() {
     );
     let f = modes.frequencies_hz();
     assert!(f.windows(2).all(|w| w[0] <= w[1]) && f[n_modes - 1] < 1500.0);
-    // XᵀMX = I over every 7th mode (a spread across all slices).
-    let cols: Vec<usize> = (0..n_modes).step_by(7).collect();
-    let x = Mat::<f64>::from_fn(k.nrows(), cols.len(), |i, j| modes.shapes[(i, cols[j])]);
-    modal_common::assert_m_orthonormal(m.as_ref(), &x, 1e-8);
+    // XᵀMX = I over the full set, to 1e-10: the runs lock only the accepted modes near
+    // their window (a band below the lower bound); the modes of windows far apart were
+    // M-orthogonal only as far as both were accurate (7.4e-10 measured here) until each
+    // run's new vectors were projected once against them.
+    let loss = modal_common::m_orthonormality_loss(m.as_ref(), &modes.shapes);
+    eprintln!("max |XtMX - I| over {n_modes} modes: {loss:e}");
+    assert!(loss <= 1e-10, "loss of M-orthonormality {loss:e}");
 }

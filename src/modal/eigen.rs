@@ -864,11 +864,12 @@ impl<'a> Slicer<'a> {
         let res = lanczos::run(fac, self.m, locked, lower, upper, cfg)?;
         let before = self.found.len();
         let t_refine = Instant::now();
-        let pairs: Vec<RitzPair> = res
+        let mut pairs: Vec<RitzPair> = res
             .pairs
             .into_iter()
             .filter(|p| p.lambda > lower.lower && p.lambda < limit)
             .collect();
+        self.project_unlocked(&mut pairs, &lock);
         let (pairs, worst) = self.rayleigh_refine(pairs);
         self.stats.time.refine_s += t_refine.elapsed().as_secs_f64();
         if worst > 0.0 {
@@ -911,6 +912,53 @@ impl<'a> Slicer<'a> {
             t0.elapsed().as_secs_f64()
         ));
         Ok(())
+    }
+
+    /// Projects the new pairs' vectors against the accepted modes the run was not locked
+    /// against (one classical Gram–Schmidt pass, x −= X Xᵀ M x).
+    ///
+    /// Those modes lie far below the run's window, so the run's vectors are M-orthogonal to
+    /// them only as far as both are accurate: |xᵢᵀ M x| ≲ ‖r‖ / |λᵢ − λ|, measured up to
+    /// 7e-10 on a soft tube with 1284 modes (Ritz residuals of 1e-10 relative). The components
+    /// removed are errors of x (the xᵢ are eigenvectors of other eigenvalues), so the pairs
+    /// only improve; the returned set is then M-orthonormal to 1e-10 and better. It costs one
+    /// pass over the unlocked modes per run (≈ 4 n k_unlocked k_new flops), against one per
+    /// Lanczos step if they were locked.
+    fn project_unlocked(&self, pairs: &mut [RitzPair], locked: &[usize]) {
+        let n = self.k.nrows();
+        let mut is_locked = vec![false; self.found.len()];
+        for &j in locked {
+            is_locked[j] = true;
+        }
+        let free: Vec<usize> = (0..self.found.len()).filter(|&j| !is_locked[j]).collect();
+        if free.is_empty() || pairs.is_empty() {
+            return;
+        }
+        let xs = Mat::<f64>::from_fn(n, free.len(), |i, c| self.found[free[c]].vector[i]);
+        let mut y = Mat::<f64>::from_fn(n, pairs.len(), |i, c| pairs[c].vector[i]);
+        let my = sparse_times(self.m, y.as_ref(), self.opts.par);
+        let par = self.opts.par;
+        let mut c = Mat::<f64>::zeros(free.len(), pairs.len());
+        faer::linalg::matmul::matmul(
+            c.as_mut(),
+            faer::Accum::Replace,
+            xs.transpose(),
+            my.as_ref(),
+            1.0,
+            par,
+        );
+        faer::linalg::matmul::matmul(
+            y.as_mut(),
+            faer::Accum::Add,
+            xs.as_ref(),
+            c.as_ref(),
+            -1.0,
+            par,
+        );
+        for (j, p) in pairs.iter_mut().enumerate() {
+            p.vector
+                .copy_from_slice(y.col(j).try_as_col_major().expect("contiguous").as_slice());
+        }
     }
 
     /// Replaces each Ritz value by the Rayleigh quotient xᵀKx / xᵀMx of its vector.

@@ -45,6 +45,29 @@ pub fn dense_modes(
 }
 
 /// Asserts XᵀMX = I to `tol` (absolute, entry by entry): mode shapes are M-orthonormal.
+/// max |XᵀMX − I| over all entries (the loss of M-orthonormality of the columns of X).
+#[allow(dead_code)]
+pub fn m_orthonormality_loss(m: SparseColMatRef<'_, usize, f64>, x: &Mat<f64>) -> f64 {
+    let mut mx = Mat::<f64>::zeros(x.nrows(), x.ncols());
+    faer::sparse::linalg::matmul::sparse_dense_matmul(
+        mx.as_mut(),
+        faer::Accum::Replace,
+        m,
+        x.as_ref(),
+        1.0,
+        faer::Par::rayon(0),
+    );
+    let g = x.transpose() * &mx;
+    let mut loss = 0.0f64;
+    for j in 0..g.ncols() {
+        for i in 0..g.nrows() {
+            let want = if i == j { 1.0 } else { 0.0 };
+            loss = loss.max((g[(i, j)] - want).abs());
+        }
+    }
+    loss
+}
+
 pub fn assert_m_orthonormal(m: SparseColMatRef<'_, usize, f64>, x: &Mat<f64>, tol: f64) {
     let mut mx = Mat::<f64>::zeros(x.nrows(), x.ncols());
     faer::sparse::linalg::matmul::sparse_dense_matmul(
