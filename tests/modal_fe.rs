@@ -4,7 +4,6 @@
 
 mod modal_common;
 
-use faer::Mat;
 use modal_common::dense_eigenvalues;
 use modalflex::fe::element::{ElementRules, check_jacobians};
 use modalflex::fe::{DofMap, Material, assemble};

@@ -152,6 +152,17 @@ impl ShiftAnalysis {
     /// factorisation repeated. A pivot at rounding level of the largest one (|d| ≤ n ε max|d|:
     /// the factor is unreliable without pivoting) moves σ by a relative 1e-7 likewise.
     pub fn factor(&self, sigma: f64, par: Par) -> Result<ShiftedFactor<'_>, EigenError> {
+        // faer's parallel supernodal factorisation lost to its sequential one at every size
+        // measured on the 2-core machine, one factorisation after the other in one process
+        // (medians of 7 at σ = 1500 Hz, load 1.6–1.8): 0.0195 against 0.0325 s at 5 958 DOFs
+        // (1.1 M factor values), 0.091 against 0.143 s at 15 540 (4.6 M), 0.302 against
+        // 0.465 s at 26 784 (12.1 M); at 63 786 (37.6 M) 1.65 against 2.40 s but under load
+        // 3.2 only, so above the threshold `par` still decides.
+        let par = if self.symbolic.len_val() < SEQUENTIAL_FACTOR_BELOW {
+            Par::Seq
+        } else {
+            par
+        };
         let mut sigma = sigma;
         let mut vals = std::mem::take(&mut *lock(&self.shifted_vals));
         let mut l_vals = lock(&self.factor_pool).pop().unwrap_or_default();
@@ -226,6 +237,9 @@ impl ShiftAnalysis {
         )))
     }
 }
+
+/// Factor size (stored values of L) below which the numeric factorisation is sequential.
+pub const SEQUENTIAL_FACTOR_BELOW: usize = 1 << 24;
 
 /// Locks a buffer slot; a slot poisoned by a panic elsewhere is still a valid buffer.
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
