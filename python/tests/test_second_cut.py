@@ -153,52 +153,70 @@ def test_with_material_scales_k_with_e_m_with_rho_and_frequencies_with_their_roo
         body.with_material(-1.0, rho)
 
 
-def test_reduce_from_matrices_equals_the_mesh_path(tube, tmp_path, body):
-    # The free-free matrices of the same mesh, as the CLI exports them (a bundle).
-    d = tmp_path / "bundle"
+@pytest.fixture(scope="module")
+def bundle(tube, tmp_path_factory):
+    """The free-free K, M (dense), nodes and sets of the tube, as the CLI exports them."""
+    d = tmp_path_factory.mktemp("bundle")
     cli("modes", tube, "--youngs", 1e6, "--max-freq", 100, "--quiet", "--export-matrices", d)
     K, M = read_mtx(d / "K.mtx"), read_mtx(d / "M.mtx")
     nodes = np.loadtxt(d / "nodes.csv", delimiter=",", skiprows=1)
     sets = {p.stem: np.loadtxt(p, dtype=np.int64, ndmin=1) for p in (d / "sets").glob("*.txt")}
-    r, c = np.nonzero(K)
-    inputs = {"dense": (K, M),
-              "triplets": ((r, c, K[r, c]), (np.nonzero(M)[0], np.nonzero(M)[1], M[np.nonzero(M)]))}
-    try:
-        import scipy.sparse as sp
-    except ImportError:
-        sp = None
-    if sp is not None:
-        inputs["scipy"] = (sp.csc_matrix(K), sp.csr_matrix(M))
-    for name, (k, m) in inputs.items():
-        b = mf.reduce(matrices=(k, m, nodes, sets), interfaces={"bone": "bore", "dummy": "dummy"},
-                      patches={"dummy": SECTOR}, max_freq=1500)
-        assert b.material is None, name
-        np.testing.assert_allclose(b.fixed_interface_frequencies_hz,
-                                   body.fixed_interface_frequencies_hz, rtol=1e-10, err_msg=name)
-        np.testing.assert_allclose(b.orthonormal_frequencies_hz[12:],
-                                   body.orthonormal_frequencies_hz[12:], rtol=1e-10)
-        # The interface block is unique; the modal columns are so only up to their signs
-        # (and rotations inside the tube's paired modes), which a sparsity pattern without
-        # the mesh path's explicit zeros may change: compare what is invariant, the
-        # receptances.
-        nb = 6 * len(body.interfaces)
-        for a, w in [(b.K, body.K), (b.M, body.M)]:
-            assert a.shape == w.shape and a.dtype == np.float64
-            assert np.abs(a[:nb, :nb] - w[:nb, :nb]).max() <= 1e-10 * np.abs(w).max(), name
-        f = np.linspace(10.0, 1500.0, 40)
-        for fix, dof in [("bone", "dummy:x"), ("bone", "dummy:rz"), ((), "bone:y")]:
-            got = b.frf(fix=fix, drive=dof, freq_hz=f)
-            want = body.frf(fix=fix, drive=dof, freq_hz=f)
-            assert np.abs(got - want).max() <= 1e-9 * np.abs(want).max(), (name, dof)
-        assert b.mass == pytest.approx(body.mass, rel=1e-12)
+    return K, M, nodes, sets
+
+
+def as_input(kind, a):
+    if kind == "dense":
+        return a
+    if kind == "triplets":
+        r, c = np.nonzero(a)
+        return (r, c, a[r, c])
+    sp = pytest.importorskip("scipy.sparse")
+    return sp.csc_matrix(a) if kind == "scipy-csc" else sp.coo_array(a)
+
+
+@pytest.mark.parametrize("kind", ["dense", "triplets", "scipy-csc", "scipy-coo"])
+def test_reduce_from_matrices_equals_the_mesh_path(bundle, body, kind):
+    K, M, nodes, sets = bundle
+    b = mf.reduce(matrices=(as_input(kind, K), as_input(kind, M), nodes, sets),
+                  interfaces={"bone": "bore", "dummy": "dummy"}, patches={"dummy": SECTOR},
+                  max_freq=1500)
+    assert b.material is None
+    np.testing.assert_allclose(b.fixed_interface_frequencies_hz,
+                               body.fixed_interface_frequencies_hz, rtol=1e-10)
+    np.testing.assert_allclose(b.orthonormal_frequencies_hz[12:],
+                               body.orthonormal_frequencies_hz[12:], rtol=1e-10)
+    # The interface block is unique; the modal columns are so only up to their signs (and
+    # rotations inside the tube's paired modes), which a sparsity pattern without the mesh
+    # path's explicit zeros may change: compare what is invariant, the receptances.
+    nb = 6 * len(body.interfaces)
+    for a, w in [(b.K, body.K), (b.M, body.M)]:
+        assert a.shape == w.shape and a.dtype == np.float64
+        assert np.abs(a[:nb, :nb] - w[:nb, :nb]).max() <= 1e-10 * np.abs(w).max()
+    f = np.linspace(10.0, 1500.0, 40)
+    for fix, dof in [("bone", "dummy:x"), ("bone", "dummy:rz"), ((), "bone:y")]:
+        got = b.frf(fix=fix, drive=dof, freq_hz=f)
+        want = body.frf(fix=fix, drive=dof, freq_hz=f)
+        assert np.abs(got - want).max() <= 1e-9 * np.abs(want).max(), dof
+    assert b.mass == pytest.approx(body.mass, rel=1e-12)
     with pytest.raises(mf.InputError, match="cannot rescale"):
         b.with_material(2e6, 1050.0)
+
+
+def test_reduce_from_matrices_names_what_is_wrong(bundle):
+    K, M, nodes, sets = bundle
     bad = K.copy()
     bad[0, 1] += 1.0
     with pytest.raises(mf.InputError, match="K is not symmetric"):
         mf.reduce(matrices=(bad, M, nodes, sets), interfaces={"bone": "bore"})
     with pytest.raises(mf.InputError, match="must be"):
         mf.reduce(matrices=(K[:-3, :-3], M, nodes, sets), interfaces={"bone": "bore"})
+    with pytest.raises(mf.InputError, match="set `bore` holds node"):
+        mf.reduce(matrices=(K, M, nodes, {**sets, "bore": [len(nodes)]}),
+                  interfaces={"bone": "bore"})
+    with pytest.raises(mf.InputError, match="M entry"):
+        r, c = np.nonzero(M)
+        mf.reduce(matrices=(K, (r, c + 10**6, M[r, c]), nodes, sets),
+                  interfaces={"bone": "bore"})
 
 
 def test_run_of_a_model_dict_equals_the_file_and_returns_arrays(tmp_path):
