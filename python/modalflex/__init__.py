@@ -214,7 +214,8 @@ class ReducedBody:
       coordinates (mass-normalised: M = 1, K = ω² in 1/s²);
     - ``interfaces``: the interface names; ``material``: (E in Pa, ν, ρ in kg/m³) or ``None``
       for a body reduced from matrices; ``effective_cutoff_hz``: the frequency (Hz) below
-      which the kept modes are complete.
+      which the kept modes are complete; ``from_cache``: whether :func:`reduce` read it from
+      its ``cache`` folder.
     """
 
     def __init__(self, native: "_native.NativeBody"):
@@ -229,6 +230,8 @@ class ReducedBody:
         self.interfaces: List[str] = list(native.interfaces())
         self.material: Optional[Tuple[float, float, float]] = native.material()
         self.effective_cutoff_hz: float = native.effective_cutoff_hz()
+        #: True when :func:`reduce` read the body from its ``cache`` folder.
+        self.from_cache: bool = False
 
     @property
     def K(self) -> np.ndarray:
@@ -333,7 +336,8 @@ def reduce(mesh: Optional[Mesh] = None, interfaces: Optional[Mapping[str, str]] 
            poisson: float = 0.45, density: float = 1050.0, max_freq: float = 1500.0,
            residual_vectors: int = 1, damping: float = 0.05, keep_shapes: bool = True, *,
            matrices: Optional[Tuple[Any, Any, Any, Mapping[str, Any]]] = None,
-           progress: Optional[Callable[[str], None]] = None) -> ReducedBody:
+           progress: Optional[Callable[[str], None]] = None,
+           cache: Optional[os.PathLike | str] = None) -> ReducedBody:
     """Craig–Bampton reduction of a mesh, or of assembled matrices.
 
     ``interfaces`` maps interface names to node sets (rigid RBE2 spiders at the set's
@@ -351,6 +355,11 @@ def reduce(mesh: Optional[Mesh] = None, interfaces: Optional[Mapping[str, str]] 
     ``nodes`` (n, 3) in m and ``sets`` name → node indices (a set ``outer`` enables
     ``sector:``). Such a body has no material (``with_material`` refuses it).
 
+    ``cache`` (a folder; mesh input only): the body is read from ``cache/<key>.mfb`` when a
+    reduction with the same provenance key (mesh, material, interfaces, cutoff, options; not
+    the damping, applied either way) is there, else reduced and written there atomically —
+    parallel workers may share one folder. ``body.from_cache`` says which happened.
+
     ``progress`` is called with one message string per solver stage. The GIL is released
     while it runs (taken only to call ``progress``)."""
     if interfaces is None:
@@ -360,6 +369,8 @@ def reduce(mesh: Optional[Mesh] = None, interfaces: Optional[Mapping[str, str]] 
         raise InputError("reduce takes a mesh or matrices=(K, M, nodes, sets), not both "
                          "or neither")
     if matrices is not None:
+        if cache is not None:
+            raise InputError("cache is for mesh input (matrices have no file provenance)")
         try:
             K, M, nodes, sets = matrices
         except (TypeError, ValueError):
@@ -374,10 +385,13 @@ def reduce(mesh: Optional[Mesh] = None, interfaces: Optional[Mapping[str, str]] 
             np.ascontiguousarray(xyz, dtype="<f8").tobytes(), set_lists, itfs,
             list(dict(patches or {}).items()), float(max_freq), int(residual_vectors),
             float(damping), bool(keep_shapes), progress))
-    return ReducedBody(_native.reduce(mesh._native, itfs, dict(patches or {}),
-                                      float(youngs), float(poisson), float(density),
-                                      float(max_freq), int(residual_vectors), float(damping),
-                                      bool(keep_shapes), progress))
+    native, hit = _native.reduce(mesh._native, itfs, dict(patches or {}), float(youngs),
+                                 float(poisson), float(density), float(max_freq),
+                                 int(residual_vectors), float(damping), bool(keep_shapes),
+                                 progress, None if cache is None else os.fspath(cache))
+    body = ReducedBody(native)
+    body.from_cache = hit
+    return body
 
 
 @dataclass

@@ -404,7 +404,12 @@ fn load_body(py: Python<'_>, path: PathBuf) -> PyResult<NativeBody> {
 /// Craig–Bampton reduction of `mesh`: `interfaces` maps interface names to node sets (rigid
 /// spiders, RBE2), `patches` defines extra node sets by selector (`box:…`, `sector:…`).
 #[pyfunction]
-#[pyo3(signature = (mesh, interfaces, patches, youngs, poisson, density, max_freq, residual_vectors, damping_ratio, keep_shapes, progress=None))]
+///
+/// With `cache` (a folder) the body is read from `cache/<reduction key>.mfb` when a
+/// reduction with the same key (mesh, material, interfaces, cutoff, options) is there, else
+/// reduced and written there (atomically, so parallel workers can share the folder); the
+/// second value says whether it came from the cache.
+#[pyo3(signature = (mesh, interfaces, patches, youngs, poisson, density, max_freq, residual_vectors, damping_ratio, keep_shapes, progress=None, cache=None))]
 #[allow(clippy::too_many_arguments)]
 fn reduce(
     py: Python<'_>,
@@ -419,7 +424,8 @@ fn reduce(
     damping_ratio: f64,
     keep_shapes: bool,
     progress: Option<Py<PyAny>>,
-) -> PyResult<NativeBody> {
+    cache: Option<PathBuf>,
+) -> PyResult<(NativeBody, bool)> {
     let material = Material::new(youngs, poisson, density).map_err(input)?;
     let spec = ReductionSpec {
         mesh: PathBuf::from("<memory>"),
@@ -446,11 +452,35 @@ fn reduce(
     };
     let mesh = &mesh.mesh;
     let body = py.detach(|| {
-        let bytes = gmsh::msh41_bytes(mesh).map_err(input)?;
-        spec.reduce_mesh_in_memory(mesh, &sha256_hex(&bytes), &eigen)
-            .map_err(input)
+        let sha = sha256_hex(&gmsh::msh41_bytes(mesh).map_err(input)?);
+        let Some(dir) = &cache else {
+            let body = spec.reduce_mesh_in_memory(mesh, &sha, &eigen);
+            return body.map(|b| (b, false)).map_err(input);
+        };
+        std::fs::create_dir_all(dir).map_err(|e| {
+            err(
+                "file",
+                format!("cache: cannot create the folder {}: {e}", dir.display()),
+            )
+        })?;
+        let key = spec.key_for(mesh, &sha).map_err(input)?;
+        let file = dir.join(format!("{key}.mfb"));
+        let r = spec.reduce_cached_in_memory(mesh, &sha, &file, &eigen);
+        if let Ok((_, hit)) = &r {
+            cb.say(&format!(
+                "{} {}",
+                if *hit {
+                    "read from the cache"
+                } else {
+                    "reduced and cached in"
+                },
+                file.display()
+            ));
+        }
+        r.map_err(input)
     });
-    cb.finish(body).map(|body| NativeBody { body })
+    cb.finish(body)
+        .map(|(body, hit)| (NativeBody { body }, hit))
 }
 
 /// Runs a model file (TOML) into `output` (created if missing); returns the summary JSON.

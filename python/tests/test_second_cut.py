@@ -307,3 +307,17 @@ def test_a_failing_progress_callback_is_raised_after_the_work(tube):
 
     with pytest.raises(RuntimeError, match="stop: "):
         mf.modes(mf.read_mesh(tube), max_freq=1000, progress=boom)
+
+
+def test_a_cache_folder_returns_the_same_body_the_second_time(tube, tmp_path):
+    mesh = mf.read_mesh(tube)
+    args = ({"bone": "bore"},)
+    first = mf.reduce(mesh, *args, max_freq=1000, keep_shapes=False, cache=tmp_path / "c")
+    again = mf.reduce(mesh, *args, max_freq=1000, keep_shapes=False, cache=tmp_path / "c")
+    assert not first.from_cache and again.from_cache
+    np.testing.assert_array_equal(again.K, first.K)
+    (file,) = (tmp_path / "c").glob("*.mfb")
+    assert f"{len(first.fixed_interface_frequencies_hz)} fixed-interface modes below 1000 Hz" \
+        in cli("inspect", file).stdout
+    other = mf.reduce(mesh, *args, max_freq=900, keep_shapes=False, cache=tmp_path / "c")
+    assert not other.from_cache and len(list((tmp_path / "c").glob("*.mfb"))) == 2
