@@ -1,34 +1,13 @@
 """The Python package against the command-line tool on the same inputs."""
 import json
-import os
 import pickle
-import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import modalflex as mf
+from conftest import ID, OD, ROOT, H, L, cli
 
-ROOT = Path(__file__).resolve().parents[2]
-CLI = Path(os.environ.get("MODALFLEX_BIN", ROOT / "target" / "release" / "modalflex"))
-OD, ID, L, H = 0.018, 0.009, 0.025, 0.005
-
-
-def cli(*args, check=True):
-    r = subprocess.run([str(CLI), *map(str, args)], capture_output=True, text=True)
-    if check and r.returncode != 0:
-        raise AssertionError(r.stderr)
-    return r
-
-
-@pytest.fixture(scope="module")
-def tube(tmp_path_factory):
-    d = tmp_path_factory.mktemp("tube")
-    path = d / "tube.msh"
-    cli("mesh", "tube", "--outer-diameter", OD, "--inner-diameter", ID, "--length", L,
-        "--size", H, "--order", 2, "-o", path)
-    return path
 
 
 def test_mesh_arrays_have_the_documented_shapes_and_equal_the_cli_mesh(tube, tmp_path):

@@ -2,28 +2,16 @@
 model dicts and their results, the hand comparison and progress callbacks: each against the
 command-line tool on the same inputs or an independent numpy computation."""
 import json
-import os
 import pickle
 import re
-import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import modalflex as mf
+from conftest import ROOT, cli
 
-ROOT = Path(__file__).resolve().parents[2]
-CLI = Path(os.environ.get("MODALFLEX_BIN", ROOT / "target" / "release" / "modalflex"))
-OD, ID, L, H = 0.018, 0.009, 0.025, 0.005
 SECTOR = "sector:-36.87,36.87,0.0095,0.0155"
-
-
-def cli(*args):
-    r = subprocess.run([str(CLI), *map(str, args)], capture_output=True, text=True)
-    if r.returncode != 0:
-        raise AssertionError(r.stderr)
-    return r
 
 
 def read_mtx(path):
@@ -36,17 +24,8 @@ def read_mtx(path):
 
 
 @pytest.fixture(scope="module")
-def tube(tmp_path_factory):
-    d = tmp_path_factory.mktemp("tube2")
-    path = d / "tube.msh"
-    cli("mesh", "tube", "--outer-diameter", OD, "--inner-diameter", ID, "--length", L,
-        "--size", H, "--order", 2, "-o", path)
-    return path
-
-
-@pytest.fixture(scope="module")
 def body(tube):
-    """The tube reduced with a bone and a dummy interface (Python), and the CLI's body."""
+    """The tube reduced with a bone and a dummy interface."""
     return mf.reduce(mf.read_mesh(tube), {"bone": "bore", "dummy": "dummy"}, {"dummy": SECTOR},
                      youngs=1e6, max_freq=1500)
 
