@@ -922,7 +922,8 @@ impl<'a> Slicer<'a> {
     /// 7e-10 on a soft tube with 1284 modes (Ritz residuals of 1e-10 relative). The components
     /// removed are errors of x (the xᵢ are eigenvectors of other eigenvalues), so the pairs
     /// only improve; the returned set is then M-orthonormal to 1e-10 and better. It costs one
-    /// pass over the unlocked modes per run (≈ 4 n k_unlocked k_new flops), against one per
+    /// pass over the unlocked modes per run for the coefficients (2 n k_unlocked k_new flops)
+    /// and an update with the modes whose coupling is above rounding, against two passes per
     /// Lanczos step if they were locked.
     fn project_unlocked(&self, pairs: &mut [RitzPair], locked: &[usize]) {
         let n = self.k.nrows();
@@ -947,11 +948,21 @@ impl<'a> Slicer<'a> {
             1.0,
             par,
         );
+        // Only the modes with a coupling above 1e-11 take part in the update (a tenth of the
+        // 1e-10 the set is held to): the coefficients cost one pass, the update less.
+        let rows: Vec<usize> = (0..free.len())
+            .filter(|&r| (0..pairs.len()).any(|j| c[(r, j)].abs() > 1e-11))
+            .collect();
+        if rows.is_empty() {
+            return;
+        }
+        let xr = Mat::<f64>::from_fn(n, rows.len(), |i, r| xs[(i, rows[r])]);
+        let cr = Mat::<f64>::from_fn(rows.len(), pairs.len(), |r, j| c[(rows[r], j)]);
         faer::linalg::matmul::matmul(
             y.as_mut(),
             faer::Accum::Add,
-            xs.as_ref(),
-            c.as_ref(),
+            xr.as_ref(),
+            cr.as_ref(),
             -1.0,
             par,
         );
