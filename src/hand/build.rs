@@ -53,7 +53,8 @@ impl Variant {
 }
 
 /// The impedance rigs: the hand paper's single-finger set-up (its Fig. 5) for each long
-/// finger. A rig is named on the command line by [`Rig::name`].
+/// finger and for the thumb, and the whole hand gripping the handle. A rig is named on the
+/// command line by [`Rig::name`].
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Rig {
     /// The index finger (digit II).
@@ -65,28 +66,57 @@ pub enum Rig {
     Ring,
     /// The little finger (digit V).
     Little,
+    /// The thumb (digit I): the single-digit rig with the coupling at the CMC joint, the
+    /// proximal phalanx welded to the handle, metacarpal and distal pads in contact.
+    Thumb,
+    /// The whole hand closed on the handle (see [`super::grip`]).
+    Grip,
 }
 
 impl Rig {
     /// Every rig, in list order.
-    pub const ALL: [Rig; 4] = [Rig::Index, Rig::Middle, Rig::Ring, Rig::Little];
+    pub const ALL: [Rig; 6] = [
+        Rig::Index,
+        Rig::Middle,
+        Rig::Ring,
+        Rig::Little,
+        Rig::Thumb,
+        Rig::Grip,
+    ];
 
-    /// The rig's name, also the finger's key prefix in the parameter file (`middle`).
+    /// The rig's name, also the digit's key prefix in the parameter file (`middle`, `thumb`)
+    /// for the single-digit rigs.
     pub fn name(self) -> &'static str {
         match self {
             Rig::Index => "index",
             Rig::Middle => "middle",
             Rig::Ring => "ring",
             Rig::Little => "little",
+            Rig::Thumb => "thumb",
+            Rig::Grip => "grip",
+        }
+    }
+
+    /// The digit's segments (proximal to distal) and joints (base to tip) of a single-digit
+    /// rig; `None` for the grip. The middle segment is the one welded to the handle.
+    pub fn digit(self) -> Option<([&'static str; 3], [&'static str; 3])> {
+        match self {
+            Rig::Grip => None,
+            Rig::Thumb => Some((super::params::THUMB_SEGMENTS, ["cmc", "mcp", "ip"])),
+            _ => Some((super::params::FINGER_SEGMENTS, ["mcp", "pip", "dip"])),
         }
     }
 
     /// One line on what the rig is.
     pub fn describe(self) -> String {
-        format!(
-            "{} finger: coupling dummy on a 3D spring-damper at the MCP, MCP cardan, PIP and DIP hinges, middle phalanx welded to the handle, proximal and distal pads in contact, preload and 1 N force along the pull (hand paper, Fig. 5)",
-            self.name()
-        )
+        match self {
+            Rig::Thumb => "thumb: coupling dummy on a 3D spring-damper at the CMC, CMC and MCP cardans, IP hinge, proximal phalanx welded to the handle, metacarpal (thenar) and distal pads in contact, preload and 1 N force along the pull (the finger rig of the hand paper's Fig. 5 for the thumb)".into(),
+            Rig::Grip => "grip: the whole 32-body hand closed on the handle, palm and the pads of all five digits in contact, the palm's wrist end on the coupling spring-damper, grip force (rig.grip_force) across the instrumented handle's halves, push along the forearm (rig.push_force); impedance along x, y, z or the 3x3 matrix (--direction)".into(),
+            _ => format!(
+                "{} finger: coupling dummy on a 3D spring-damper at the MCP, MCP cardan, PIP and DIP hinges, middle phalanx welded to the handle, proximal and distal pads in contact, preload and 1 N force along the pull (hand paper, Fig. 5)",
+                self.name()
+            ),
+        }
     }
 
     /// The rig named `name`, or an error listing the rigs.
@@ -102,14 +132,17 @@ impl Rig {
             })
     }
 
-    /// Builds this rig (see [`build_finger_rig`]).
+    /// Builds this rig (see [`build_finger_rig`] and [`super::grip::build_grip_rig`]).
     pub fn build(
         self,
         p: &HandParams,
         variant: Variant,
         files: &FileLayout,
     ) -> Result<HandModel, HandError> {
-        build_finger_rig(p, self, variant, files)
+        match self {
+            Rig::Grip => super::grip::build_grip_rig(p, variant, files),
+            _ => build_finger_rig(p, self, variant, files),
+        }
     }
 }
 
@@ -245,6 +278,8 @@ pub struct HandModel {
     pub wobbling: Vec<String>,
     /// Rig only: geometric facts (handle centre, pull direction, initial penetrations).
     pub rig: Option<RigGeometry>,
+    /// Grip rig only: the handle, its halves and contacts, and the digits' activation.
+    pub grip: Option<super::grip::GripGeometry>,
 }
 
 impl HandModel {
@@ -309,11 +344,11 @@ pub struct RigGeometry {
     pub penetration: [f64; 2],
 }
 
-fn arr(v: Vector3<f64>) -> [f64; 3] {
+pub(super) fn arr(v: Vector3<f64>) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 
-fn parr(v: Point3<f64>) -> [f64; 3] {
+pub(super) fn parr(v: Point3<f64>) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 
@@ -337,15 +372,17 @@ fn rot(q: &UnitQuaternion<f64>) -> RotationSpec {
 }
 
 /// World frame of a segment body (z along the bone, x palmar).
-fn body_rotation(seg: &HandSegment) -> UnitQuaternion<f64> {
+pub(super) fn body_rotation(seg: &HandSegment) -> UnitQuaternion<f64> {
     seg.frame.rotation * tube_mesh_to_segment()
 }
 
-struct Builder<'a> {
-    p: &'a HandParams,
-    variant: Variant,
+/// Assembles a hand or rig model body by body (shared by the rigs of this module and of
+/// [`super::grip`]).
+pub(super) struct Builder<'a> {
+    pub(super) p: &'a HandParams,
+    pub(super) variant: Variant,
     files: &'a FileLayout,
-    model: ModelFile,
+    pub(super) model: ModelFile,
     wobbling_masses: Vec<WobblingMassMesh>,
     mass: f64,
     bones: Vec<String>,
@@ -353,7 +390,12 @@ struct Builder<'a> {
 }
 
 impl<'a> Builder<'a> {
-    fn new(p: &'a HandParams, variant: Variant, files: &'a FileLayout, name: &str) -> Self {
+    pub(super) fn new(
+        p: &'a HandParams,
+        variant: Variant,
+        files: &'a FileLayout,
+        name: &str,
+    ) -> Self {
         Builder {
             p,
             variant,
@@ -377,7 +419,7 @@ impl<'a> Builder<'a> {
         }
     }
 
-    fn marker(&mut self, body: &str, name: &str, frame: &Isometry3<f64>) {
+    pub(super) fn marker(&mut self, body: &str, name: &str, frame: &Isometry3<f64>) {
         self.model.markers.push(MarkerSpec {
             name: name.to_string(),
             body: body.to_string(),
@@ -420,7 +462,11 @@ impl<'a> Builder<'a> {
     /// Adds a finger/thumb segment: bone, wobbling mass, bushing, and the dummy marker at
     /// `dummy_x` (m along the tube from its proximal end). Returns the wobbling-mass body name
     /// and the name of its dummy marker.
-    fn segment(&mut self, seg: &HandSegment, dummy_x: f64) -> Result<(String, String), HandError> {
+    pub(super) fn segment(
+        &mut self,
+        seg: &HandSegment,
+        dummy_x: f64,
+    ) -> Result<(String, String), HandError> {
         let bone = body_name(&seg.key);
         let wm = format!("{bone}_wm");
         let q = body_rotation(seg);
@@ -576,7 +622,7 @@ impl<'a> Builder<'a> {
 
     /// A joint between two bodies at a hand joint (cardan: universal, hinge: revolute) with
     /// joint torques on every free axis, neutral at the posture.
-    fn joint(&mut self, j: &super::geometry::HandJoint, parent: &str, child: &str) {
+    pub(super) fn joint(&mut self, j: &super::geometry::HandJoint, parent: &str, child: &str) {
         let (name, kind, frame) = (j.name.as_str(), j.kind, &j.frame);
         let (flexion, abduction) = (j.flexion, j.abduction);
         let p = self.p;
@@ -641,7 +687,7 @@ impl<'a> Builder<'a> {
         });
     }
 
-    fn finish(self, rig: Option<RigGeometry>) -> HandModel {
+    pub(super) fn finish(self, rig: Option<RigGeometry>) -> HandModel {
         HandModel {
             model: self.model,
             variant: self.variant,
@@ -650,6 +696,7 @@ impl<'a> Builder<'a> {
             bones: self.bones,
             wobbling: self.wobbling,
             rig,
+            grip: None,
         }
     }
 }
@@ -677,9 +724,12 @@ pub fn build_rig(
     build_finger_rig(p, Rig::Middle, variant, files)
 }
 
-/// The single-finger impedance rig of [`build_rig`] for the finger of `rig`, from that
-/// finger's segments, joints and bushings in the parameter file. The model is named
-/// `FINGER-finger-rig-VARIANT`; the middle finger's is [`build_rig`]'s.
+/// The single-digit impedance rig of [`build_rig`] for the digit of `rig`, from that
+/// digit's segments, joints and bushings in the parameter file. The model is named
+/// `DIGIT-finger-rig-VARIANT` (the thumb's `thumb-rig-VARIANT`); the middle finger's is
+/// [`build_rig`]'s. For the thumb the chain is CMC cardan – metacarpal – MCP cardan –
+/// proximal – IP hinge – distal: the coupling dummy sits at the CMC, the proximal phalanx is
+/// welded to the handle and the metacarpal (thenar) and distal pads touch it.
 pub fn build_finger_rig(
     p: &HandParams,
     rig: Rig,
@@ -687,15 +737,23 @@ pub fn build_finger_rig(
     files: &FileLayout,
 ) -> Result<HandModel, HandError> {
     let finger = rig.name();
+    let (segments, _) = rig
+        .digit()
+        .ok_or_else(|| HandError::Option(format!("`{finger}` is not a single-digit rig")))?;
     let g = hand_geometry(p);
     let seg = |s: &str| {
         g.segment(&format!("{finger}.{s}"))
             .cloned()
             .ok_or_else(|| HandError::Geometry(format!("no segment {finger}.{s}")))
     };
-    let (prox, mid, dist) = (seg("proximal")?, seg("middle")?, seg("distal")?);
+    let (prox, mid, dist) = (seg(segments[0])?, seg(segments[1])?, seg(segments[2])?);
     let place = RigPlacement::new(p, &prox, &mid, &dist)?;
-    let mut b = Builder::new(p, variant, files, &format!("{finger}-finger-rig"));
+    let name = if rig == Rig::Thumb {
+        "thumb-rig".to_string()
+    } else {
+        format!("{finger}-finger-rig")
+    };
+    let mut b = Builder::new(p, variant, files, &name);
     b.model.statics = Some(StaticsSpec {
         tolerance: 1e-10,
         max_iterations: 100,
@@ -717,7 +775,13 @@ pub fn build_finger_rig(
     }
     b.handle(&place, &mid, &wm_m);
     for (wm, seg) in [(&wm_p, &prox), (&wm_d, &dist)] {
-        b.handle_contact(wm, seg, place.r_handle);
+        b.handle_contact(
+            wm,
+            "dummy",
+            "handle.axis",
+            0.5 * seg.outer_diameter,
+            place.r_handle,
+        );
     }
     b.model.forces.push(ForceSpec {
         name: "preload".into(),
@@ -774,7 +838,7 @@ impl RigPlacement {
         let to_mcp = mcp - centre;
         if to_mcp.norm() < r_handle {
             return Err(HandError::Geometry(
-                "the MCP joint lies inside the handle: check the posture and the handle diameter"
+                "the rig's base joint (a finger's MCP, the thumb's CMC) lies inside the handle: check the posture and the handle diameter"
                     .into(),
             ));
         }
@@ -800,7 +864,7 @@ impl RigPlacement {
 }
 
 /// The z axis of a marker frame turned onto `dir` (a half turn about x if opposite).
-fn z_onto(dir: &Vector3<f64>) -> UnitQuaternion<f64> {
+pub(super) fn z_onto(dir: &Vector3<f64>) -> UnitQuaternion<f64> {
     UnitQuaternion::rotation_between(&Vector3::z(), dir).unwrap_or_else(|| {
         UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI)
     })
@@ -808,7 +872,7 @@ fn z_onto(dir: &Vector3<f64>) -> UnitQuaternion<f64> {
 
 impl Builder<'_> {
     /// A preset joint (`fixed`, `prismatic`, …) between markers `i` and `j`, without springs.
-    fn preset_joint(&mut self, name: &str, kind: &str, i: &str, j: &str) {
+    pub(super) fn preset_joint(&mut self, name: &str, kind: &str, i: &str, j: &str) {
         self.model.joints.push(JointSpec {
             name: name.into(),
             kind: kind.into(),
@@ -821,7 +885,7 @@ impl Builder<'_> {
 
     /// The massless coupling dummy at the MCP joint on a translational spring-damper to
     /// ground per world axis (the rest of the hand and the arm).
-    fn coupling_dummy(&mut self, mcp: Point3<f64>) {
+    pub(super) fn coupling_dummy(&mut self, mcp: Point3<f64>) {
         let p = self.p;
         self.model.bodies.push(BodySpec {
             name: "coupling".into(),
@@ -884,24 +948,40 @@ impl Builder<'_> {
         );
     }
 
-    /// Penalty contact of the wobbling mass `wm` (a sphere of its outer radius at its
-    /// interaction dummy) with the handle cylinder.
-    fn handle_contact(&mut self, wm: &str, seg: &HandSegment, r_handle: f64) {
+    /// Penalty contact of the wobbling mass `wm` (a sphere of `radius`, m, at its interaction
+    /// dummy: a finger tube's outer radius) with the handle cylinder of radius `r_handle` (m)
+    /// about the z axis of the marker `handle`.
+    /// Returns the contact's name: `WM_handle` at the marker `dummy`, `WM_MARKER_handle` at
+    /// another.
+    pub(super) fn handle_contact(
+        &mut self,
+        wm: &str,
+        marker: &str,
+        handle: &str,
+        radius: f64,
+        r_handle: f64,
+    ) -> String {
         let p = self.p;
+        let name = if marker == "dummy" {
+            format!("{wm}_handle")
+        } else {
+            format!("{wm}_{marker}_handle")
+        };
         self.model.contacts.push(ContactSpec {
-            name: format!("{wm}_handle"),
-            handle: "handle.axis".into(),
+            name: name.clone(),
+            handle: handle.into(),
             handle_radius: r_handle,
             handle_length: None,
-            other: format!("{wm}.dummy"),
+            other: format!("{wm}.{marker}"),
             shape: "sphere".into(),
-            radius: 0.5 * seg.outer_diameter,
+            radius,
             length: None,
             stiffness: p.v("contact.stiffness"),
             exponent: p.v("contact.exponent"),
             damping: p.v("contact.damping"),
             penetration_depth: p.v("contact.penetration_depth"),
         });
+        name
     }
 }
 
@@ -920,7 +1000,19 @@ pub fn build_hand(
         tolerance: 1e-10,
         max_iterations: 100,
     });
-    palm(&mut b, &g)?;
+    let t = g.palm_tissue[2];
+    palm(
+        &mut b,
+        &g,
+        "ground.palm",
+        &[PalmDummy {
+            name: "dummy",
+            x: 0.0,
+            patch_x: 0.0,
+            half_length: 0.3 * g.palm_tissue[0],
+            z: -0.5 * t,
+        }],
+    )?;
     for s in &g.segments {
         b.segment(s, 0.5 * s.tube_length)?;
     }
@@ -941,7 +1033,7 @@ pub fn build_hand(
 }
 
 /// The driving-point impedance at `marker` along `direction` over the rig's band.
-fn impedance_spec(p: &HandParams, marker: &str, direction: Vector3<f64>) -> FrfSpec {
+pub(super) fn impedance_spec(p: &HandParams, marker: &str, direction: Vector3<f64>) -> FrfSpec {
     FrfSpec {
         input: ProbeSpec {
             marker: marker.into(),
@@ -977,11 +1069,34 @@ pub fn relative_to(model: &mut ModelFile, base: &Path) {
     }
 }
 
-/// The palm: a bone block welded to ground and its wobbling mass (a block with the bone as its
-/// cavity) on a bushing.
-/// The palm: its bone block welded to ground, its wobbling mass (a block with the bone's
-/// cavity, rigid or reduced) and the bushing between them.
-fn palm(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandError> {
+/// An interaction dummy of the palm wobbling mass (palm frame, m): its patch is a strip of the
+/// palmar face, the middle 60 % of its width and `patch_x ± half_length` along it (kept on the
+/// face), and its marker sits at (`x`, 0, `z`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(super) struct PalmDummy {
+    /// Marker and interface name (`dummy`, …).
+    pub(super) name: &'static str,
+    /// Marker position along the palm (m, palm x).
+    pub(super) x: f64,
+    /// Patch centre along the palm (m, palm x).
+    pub(super) patch_x: f64,
+    /// Half the patch's length along the palm (m).
+    pub(super) half_length: f64,
+    /// Height of the dummy marker (m, palm z): the palmar face, or inside the block where a
+    /// contact sphere centred on the marker must reach the face.
+    pub(super) z: f64,
+}
+
+/// The palm: its bone block welded to the marker `base` (`ground.palm` for the hand; the
+/// marker is made at the palm origin), its wobbling mass (a block with the bone's cavity,
+/// rigid or reduced) with its interaction dummies (the whole hand's: one in the middle of the
+/// palmar face) and the bushing between them.
+pub(super) fn palm(
+    b: &mut Builder<'_>,
+    g: &HandGeometry,
+    base: &str,
+    dummies: &[PalmDummy],
+) -> Result<(), HandError> {
     let rho_b = b.p.v("bone.density");
     let rho_t = b.p.v("tissue.density");
     let (lb, lt) = (g.palm_bone, g.palm_tissue);
@@ -999,13 +1114,21 @@ fn palm(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandError> {
     b.mass += rho_b * lb[0] * lb[1] * lb[2];
     b.mass += rho_t * (lt[0] * lt[1] * lt[2] - lb[0] * lb[1] * lb[2]);
     let origin = Isometry3::identity();
-    b.marker("ground", "palm", &origin);
-    b.marker("palm", "ground", &origin);
+    let (base_body, base_marker) = base
+        .split_once('.')
+        .ok_or_else(|| HandError::Geometry(format!("palm base `{base}` is not BODY.MARKER")))?;
+    b.marker(base_body, base_marker, &origin);
+    b.marker("palm", base_body, &origin);
     b.marker("palm", "wm", &origin);
-    b.preset_joint("palm_ground", "fixed", "ground.palm", "palm.ground");
+    b.preset_joint(
+        &format!("palm_{base_body}"),
+        "fixed",
+        base,
+        &format!("palm.{base_body}"),
+    );
     match b.variant {
-        Variant::Rigid => palm_wm_rigid(b, g),
-        Variant::Flexible => palm_wm_flexible(b, g)?,
+        Variant::Rigid => palm_wm_rigid(b, g, dummies),
+        Variant::Flexible => palm_wm_flexible(b, g, dummies)?,
     }
     palm_bushing(b);
     b.bones.push("palm".into());
@@ -1014,11 +1137,10 @@ fn palm(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandError> {
 }
 
 /// The rigid palm wobbling mass: the tissue block minus the bone cavity.
-fn palm_wm_rigid(b: &mut Builder<'_>, g: &HandGeometry) {
+fn palm_wm_rigid(b: &mut Builder<'_>, g: &HandGeometry, dummies: &[PalmDummy]) {
     let (lb, lt) = (g.palm_bone, g.palm_tissue);
     let rho_t = b.p.v("tissue.density");
     let origin = Isometry3::identity();
-    let dummy = Isometry3::translation(0.0, 0.0, -0.5 * lt[2]);
     let block = super::geometry::block_with_cavity(lt, lb, rho_t);
     let i = block.inertia;
     b.model.bodies.push(BodySpec {
@@ -1029,12 +1151,18 @@ fn palm_wm_rigid(b: &mut Builder<'_>, g: &HandGeometry) {
         ..Default::default()
     });
     b.marker("palm_wm", "bone", &origin);
-    b.marker("palm_wm", "dummy", &dummy);
+    for d in dummies {
+        b.marker("palm_wm", d.name, &Isometry3::translation(d.x, 0.0, d.z));
+    }
 }
 
 /// The flexible palm wobbling mass: a meshed block with a box cavity, reduced with the bone
 /// interface on the cavity and an interaction dummy on the palmar face.
-fn palm_wm_flexible(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandError> {
+fn palm_wm_flexible(
+    b: &mut Builder<'_>,
+    g: &HandGeometry,
+    dummies: &[PalmDummy],
+) -> Result<(), HandError> {
     let (lb, lt) = (g.palm_bone, g.palm_tissue);
     // The box generator spans [0, l]: the mesh frame is shifted by half the edges.
     // The palm has its own mesh size and cutoff: at the fingers' settings its block has
@@ -1063,34 +1191,37 @@ fn palm_wm_flexible(b: &mut Builder<'_>, g: &HandGeometry) -> Result<(), HandErr
         cavity_min: cmin,
         cavity_max: cmax,
     });
-    let (x0, x1) = (half.x - 0.3 * lt[0], half.x + 0.3 * lt[0]);
     let (y0, y1) = (half.y - 0.3 * lt[1], half.y + 0.3 * lt[1]);
     let tol = 1e-9 * lt[2];
     let mut patches = BTreeMap::new();
-    patches.insert(
-        "dummy".to_string(),
-        format!("box:{x0},{x1},{y0},{y1},{},{}", -tol, tol),
-    );
+    let mut interfaces = vec![InterfaceSpec {
+        name: "bone".into(),
+        set: "cavity".into(),
+        spider: Spider::Rigid,
+        weighting: Weighting::default(),
+        position: Some([half.x, half.y, half.z]),
+    }];
+    for d in dummies {
+        let hl = d.half_length.min(0.5 * lt[0]);
+        let xc = (half.x + d.patch_x).clamp(hl, lt[0] - hl);
+        let (x0, x1) = (xc - hl, xc + hl);
+        patches.insert(
+            d.name.to_string(),
+            format!("box:{x0},{x1},{y0},{y1},{},{}", -tol, tol),
+        );
+        interfaces.push(InterfaceSpec {
+            name: d.name.into(),
+            set: d.name.into(),
+            spider: Spider::Rigid,
+            weighting: Weighting::default(),
+            position: Some([half.x + d.x, half.y, half.z + d.z]),
+        });
+    }
     let spec = ReductionSpec {
         mesh: b.files.mesh_dir.join("palm_wm.msh"),
         material: b.tissue()?,
         patches,
-        interfaces: vec![
-            InterfaceSpec {
-                name: "bone".into(),
-                set: "cavity".into(),
-                spider: Spider::Rigid,
-                weighting: Weighting::default(),
-                position: Some([half.x, half.y, half.z]),
-            },
-            InterfaceSpec {
-                name: "dummy".into(),
-                set: "dummy".into(),
-                spider: Spider::Rigid,
-                weighting: Weighting::default(),
-                position: Some([half.x, half.y, 0.0]),
-            },
-        ],
+        interfaces,
         max_freq_hz: b.p.v("palm.cutoff"),
         damping: Damping::ConstantRatio {
             ratio: b.p.v("tissue.damping_ratio"),

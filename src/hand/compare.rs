@@ -91,6 +91,8 @@ pub struct VariantRun {
     pub contact_forces: Vec<(String, f64, f64)>,
     /// Stage times.
     pub timing: StageTimes,
+    /// Grip rig only: the grip statics and the impedance per direction.
+    pub grip: Option<super::grip::GripRun>,
 }
 
 /// Reduced bodies held in memory by body name, handed to the model builder.
@@ -390,6 +392,24 @@ pub fn run_rig(
     run_rig_at(p, model, set, &freqs)
 }
 
+/// The multibody system of a built model, its flexible wobbling masses taken from `set`
+/// (rescaled to the parameters' material and damping).
+pub fn build_system(
+    p: &HandParams,
+    model: &HandModel,
+    set: &ReducedSet,
+) -> Result<System, HandError> {
+    Ok(match model.variant {
+        Variant::Rigid => model
+            .model
+            .build(Path::new("."), &mut MemoryFlexSource::default())?,
+        Variant::Flexible => {
+            let mut src = flex_source(p, model, set)?;
+            model.model.build(Path::new("."), &mut src)?
+        }
+    })
+}
+
 /// Builds the rig's system and brings it to static equilibrium under the preload: what
 /// [`run_rig`] sweeps, for a caller who wants more of the linearised rig (its modes, say).
 /// Returns the system, the equilibrium and the build and statics times (s).
@@ -400,15 +420,7 @@ pub fn settle_rig(
 ) -> Result<(System, StaticResult, StageTimes), HandError> {
     let mut timing = StageTimes::default();
     let t = Instant::now();
-    let sys: System = match model.variant {
-        Variant::Rigid => model
-            .model
-            .build(Path::new("."), &mut MemoryFlexSource::default())?,
-        Variant::Flexible => {
-            let mut src = flex_source(p, model, set)?;
-            model.model.build(Path::new("."), &mut src)?
-        }
-    };
+    let sys = build_system(p, model, set)?;
     timing.build = t.elapsed().as_secs_f64();
     let t = Instant::now();
     // 1e-9 N: far below the 10 N preload and the contact forces, and reachable in double
@@ -474,6 +486,7 @@ pub fn run_rig_at(
         statics_iterations: eq.iterations,
         contact_forces,
         timing,
+        grip: None,
     })
 }
 
@@ -661,11 +674,14 @@ pub fn fittable(key: &str) -> bool {
 /// coupling spring-damper along x.
 pub fn default_fit_params(rig: Rig) -> Vec<String> {
     let f = rig.name();
-    let mut v: Vec<String> = ["mcp", "pip", "dip"]
+    let (segments, joints) = rig
+        .digit()
+        .unwrap_or((super::params::FINGER_SEGMENTS, ["mcp", "pip", "dip"]));
+    let mut v: Vec<String> = joints
         .iter()
         .flat_map(|j| [format!("{f}.{j}.k_flexion"), format!("{f}.{j}.c_flexion")])
         .collect();
-    for s in ["proximal", "middle", "distal"] {
+    for s in segments {
         v.push(format!("{f}.{s}.bushing.k_radial"));
         v.push(format!("{f}.{s}.bushing.c_radial"));
     }
@@ -1200,6 +1216,8 @@ pub struct CompareReport {
     pub handle_diameter_m: f64,
     /// Population members' runs (`--percentiles`, `--population`).
     pub population: Option<Vec<super::population::MemberRun>>,
+    /// Grip rig: the handle direction(s) of the impedance.
+    pub direction: Option<super::grip::Direction>,
 }
 
 impl CompareReport {
@@ -1221,6 +1239,7 @@ impl CompareReport {
             rig: Rig::default(),
             handle_diameter_m: p.v("handle.diameter"),
             population: None,
+            direction: None,
         }
     }
 
@@ -1343,6 +1362,13 @@ impl CompareReport {
         if let Some(pop) = &self.population {
             s["population"] = super::population::summary(pop);
         }
+        if let Some(d) = self.direction {
+            s["direction"] = json!(d.name());
+            s["grip"] = super::grip::summary(&self.runs);
+            if let Some(m) = super::grip::impedance_matrix_json(&self.runs) {
+                s["impedance_matrix"] = m;
+            }
+        }
         if let Some(rows) = &self.truncation {
             s["truncation"] = json!(rows.iter().map(|r| json!({
                 "cutoff_hz": r.cutoff_hz,
@@ -1406,25 +1432,62 @@ pub fn write_report(dir: &Path, r: &CompareReport) -> Result<Vec<PathBuf>, HandE
         (Some(a), Some(b)) => (a, b),
         _ => return Err(HandError::Option("the report needs both variants".into())),
     };
-    let csv = dir.join("impedance.csv");
     let (zr, zf) = (&rigid.impedance, &flex.impedance);
     if zr.freqs_hz() != zf.freqs_hz() {
         return Err(HandError::Option(
             "the variants were swept on different frequencies".into(),
         ));
     }
-    crate::io::write_atomic(&csv, |w| {
-        writeln!(
-            w,
-            "freq_hz,rigid_mag,rigid_phase_deg,flexible_mag,flexible_phase_deg"
-        )?;
-        write_impedance_rows(w, "", zr, zf)
-    })?;
-    files.push(csv);
-    let mut curves: Vec<(String, &FrequencyResponse)> = vec![
-        (format!("rigid (resonance {} Hz)", rigid.resonance_hz), zr),
-        (format!("flexible (resonance {} Hz)", flex.resonance_hz), zf),
-    ];
+    // The grip with `--direction all`: one CSV per handle direction, `impedance_x.csv` …
+    let per_direction: Vec<(usize, &FrequencyResponse, &FrequencyResponse)> =
+        match (&rigid.grip, &flex.grip, r.direction) {
+            (Some(gr), Some(gf), Some(super::grip::Direction::All)) => gr
+                .impedances
+                .iter()
+                .zip(&gf.impedances)
+                .map(|((d, a), (_, b))| (*d, a, b))
+                .collect(),
+            _ => Vec::new(),
+        };
+    let tables: Vec<(PathBuf, &FrequencyResponse, &FrequencyResponse)> = if per_direction.is_empty()
+    {
+        vec![(dir.join("impedance.csv"), zr, zf)]
+    } else {
+        per_direction
+            .iter()
+            .map(|(d, a, b)| {
+                (
+                    dir.join(format!("impedance_{}.csv", super::grip::axis_name(*d))),
+                    *a,
+                    *b,
+                )
+            })
+            .collect()
+    };
+    for (csv, a, b) in &tables {
+        crate::io::write_atomic(csv, |w| {
+            writeln!(
+                w,
+                "freq_hz,rigid_mag,rigid_phase_deg,flexible_mag,flexible_phase_deg"
+            )?;
+            write_impedance_rows(w, "", a, b)
+        })?;
+        files.push(csv.clone());
+    }
+    let mut curves: Vec<(String, &FrequencyResponse)> = if per_direction.is_empty() {
+        vec![
+            (format!("rigid (resonance {} Hz)", rigid.resonance_hz), zr),
+            (format!("flexible (resonance {} Hz)", flex.resonance_hz), zf),
+        ]
+    } else {
+        per_direction
+            .iter()
+            .flat_map(|(d, a, b)| {
+                let n = super::grip::axis_name(*d);
+                [(format!("rigid {n}"), *a), (format!("flexible {n}"), *b)]
+            })
+            .collect()
+    };
     for fit in &r.fits {
         curves.push((format!("{} fitted", fit.variant.name()), &fit.impedance));
     }
@@ -1452,9 +1515,17 @@ pub fn write_report(dir: &Path, r: &CompareReport) -> Result<Vec<PathBuf>, HandE
         Some(&svg),
         Some(&png),
         &format!(
-            "{} finger on the {} mm handle: mechanical impedance at the handle",
-            r.rig.name(),
-            crate::modal::truncation::fmt_num(1e3 * r.handle_diameter_m)
+            "{} on the {} mm handle: mechanical impedance at the handle{}",
+            match r.rig {
+                Rig::Grip => "whole hand (grip)".to_string(),
+                Rig::Thumb => "thumb".to_string(),
+                rig => format!("{} finger", rig.name()),
+            },
+            crate::modal::truncation::fmt_num(1e3 * r.handle_diameter_m),
+            match r.direction {
+                Some(super::grip::Direction::All) | None => String::new(),
+                Some(d) => format!(" along {}", d.name()),
+            }
         ),
         &named,
         band.as_ref(),

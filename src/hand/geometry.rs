@@ -164,7 +164,23 @@ fn joint_rotation(kind: JointKind, flexion: f64, abduction: f64) -> UnitQuaterni
 
 /// Places every segment and joint of the hand from the parameters (forward kinematics).
 pub fn hand_geometry(p: &HandParams) -> HandGeometry {
-    let deg = |k: &str| p.v(k).to_radians();
+    hand_geometry_posed(p, &std::collections::BTreeMap::new())
+}
+
+/// [`hand_geometry`] with some posture angles replaced: `posture` maps posture keys
+/// (`middle.mcp.flexion_deg`, `thumb.cmc.abduction_deg`, …) to angles in degrees, which take
+/// the place of the file's values (a rig that closes the hand on its handle poses it so).
+pub fn hand_geometry_posed(
+    p: &HandParams,
+    posture: &std::collections::BTreeMap<String, f64>,
+) -> HandGeometry {
+    let deg = |k: &str| {
+        posture
+            .get(k)
+            .copied()
+            .unwrap_or_else(|| p.v(k))
+            .to_radians()
+    };
     let mut segments = Vec::with_capacity(15);
     let mut joints = Vec::with_capacity(15);
     let mut chain = |digit: &'static str,

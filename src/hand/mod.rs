@@ -7,6 +7,7 @@
 pub mod build;
 pub mod compare;
 pub mod geometry;
+pub mod grip;
 pub mod params;
 pub mod population;
 

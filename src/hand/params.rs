@@ -194,6 +194,7 @@ pub fn schema() -> Vec<ParamSpec> {
     palm(&mut s);
     add_table(&mut s, CONTACT_HANDLE_DUMMY_RIG);
     rig_coupling(&mut s);
+    add_table(&mut s, GRIP);
     add_table(&mut s, POPULATION);
     thumb(&mut s);
     for f in FINGERS {
@@ -336,6 +337,89 @@ const CONTACT_HANDLE_DUMMY_RIG: &[Entry] = &[
         "Hz",
         Range::Positive,
         "frequency step of the impedance sweep",
+    ),
+];
+
+/// The grip rig (`compare --rig grip`): forces, handle placement, the instrumented handle and
+/// the pads' shear on it.
+const GRIP: &[Entry] = &[
+    (
+        "rig.grip_force",
+        "N",
+        Range::Positive,
+        "grip rig: grip force, the squeeze across the instrumented handle's halves that the digits' activation is set to",
+    ),
+    (
+        "rig.push_force",
+        "N",
+        Range::NonNegative,
+        "grip rig: push of the hand on the handle along the forearm axis (palm x), carried by the coupling springs",
+    ),
+    (
+        "rig.grip_handle_x",
+        "m",
+        Range::Any,
+        "grip rig: position of the handle axis along the palm (palm x) from the palm bone's centre",
+    ),
+    (
+        "rig.grip_penetration",
+        "m",
+        Range::Positive,
+        "grip rig: how far the palm and every pad press into the handle in the closed posture (the digits' flexion is solved for it)",
+    ),
+    (
+        "rig.grip_middle_clearance",
+        "m",
+        Range::NonNegative,
+        "grip rig: gap between each long finger's middle phalanx and the handle in the closed posture (it bridges the handle between the proximal and distal pads)",
+    ),
+    (
+        "rig.grip_thumb_share",
+        "1",
+        Range::NonNegative,
+        "grip rig: the thumb's flexor torques per newton of activation as a fraction of the fingers' (the force they hold on each thumb pad)",
+    ),
+    (
+        "rig.grip_thumb_cmc_flexion_deg",
+        "deg",
+        Range::Closed(-90.0, 85.0),
+        "grip rig: thumb CMC flexion in the grip (its MCP and IP flexion are solved to close the thumb's pads on the handle)",
+    ),
+    (
+        "rig.grip_thumb_cmc_abduction_deg",
+        "deg",
+        Range::Closed(-90.0, 90.0),
+        "grip rig: thumb CMC abduction in the grip",
+    ),
+    (
+        "rig.handle_split_stiffness",
+        "N/m",
+        Range::Positive,
+        "grip rig: stiffness of the grip-force sensor between the handle's palm and finger halves",
+    ),
+    (
+        "rig.palm_shear_stiffness",
+        "N/m",
+        Range::Positive,
+        "grip rig: shear stiffness of the palm on the handle along the forearm axis and the handle axis (the skin does not slide)",
+    ),
+    (
+        "rig.palm_shear_damping",
+        "N*s/m",
+        Range::NonNegative,
+        "grip rig: shear damping of the palm on the handle",
+    ),
+    (
+        "rig.pad_shear_stiffness",
+        "N/m",
+        Range::NonNegative,
+        "grip rig: shear stiffness of each pad on the handle along the handle axis (the skin does not slide)",
+    ),
+    (
+        "rig.pad_shear_damping",
+        "N*s/m",
+        Range::NonNegative,
+        "grip rig: shear damping of each pad on the handle along the handle axis",
     ),
 ];
 

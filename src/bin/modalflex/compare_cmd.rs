@@ -10,6 +10,7 @@ use modalflex::hand::compare::{
     CompareReport, FitRequest, default_cache, fit_variant, read_measured, run_variant,
     truncation_study, write_report,
 };
+use modalflex::hand::grip::{Direction, run_grip_variant};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -58,13 +59,19 @@ pub struct CompareArgs {
     /// reference (the highest cutoff at the highest order) is at most E (relative, e.g. 0.01).
     #[arg(long, value_name = "E", allow_negative_numbers = true)]
     pub target_error: Option<f64>,
-    /// The impedance rig: `index`, `middle` (the hand paper's measured rig), `ring` or
-    /// `little` — the single-finger set-up built from that finger's parameters.
+    /// The impedance rig: `index`, `middle` (the hand paper's measured rig), `ring`, `little`
+    /// or `thumb` — the single-digit set-up built from that digit's parameters — or `grip`,
+    /// the whole hand closed on the handle (`--list-rigs` describes each).
     #[arg(long, value_name = "NAME", default_value = "middle")]
     pub rig: String,
     /// Print the rigs, one line each, and exit.
     #[arg(long)]
     pub list_rigs: bool,
+    /// With --rig grip: the handle direction of the impedance, `x` (the forearm axis, palm x:
+    /// the default), `y` (the handle axis), `z` (the palm normal) or `all` (impedance_x.csv,
+    /// impedance_y.csv, impedance_z.csv and the 3x3 impedance matrix in summary.json).
+    #[arg(long, value_name = "x|y|z|all")]
+    pub direction: Option<String>,
     /// Population band: run both variants for hands at these percentiles (0–100, e.g.
     /// 5,50,95) of the parameter file's `population.*` hand length and breadth.
     #[arg(
@@ -79,6 +86,35 @@ pub struct CompareArgs {
     pub population: Option<PathBuf>,
 }
 
+/// Prints a run's contact forces (and, on the grip rig, its grip statics and resonances).
+fn print_contacts(run: &modalflex::hand::compare::VariantRun) {
+    let v = run.variant.name();
+    for (name, pen, force) in &run.contact_forces {
+        println!(
+            "{v} contact {name}: {force:.4} N (penetration {:.4} mm){}",
+            1e3 * pen,
+            if *force > 0.0 { "" } else { " LIFTED OFF" }
+        );
+    }
+    if let Some(g) = &run.grip {
+        println!(
+            "{v} grip: sensor {:.6} N, finger-half contacts {:.6} N, palm-half contacts {:.6} N along the palm normal; push {} N; activation {:.4} N ({} static solves)",
+            g.grip_force_n,
+            g.finger_half_contacts_n,
+            g.palm_half_contacts_n,
+            g.push_force_n,
+            g.activation_n,
+            g.calibration_solves
+        );
+        for (d, f) in &g.resonance_hz {
+            println!(
+                "{v} resonance along {}: {f} Hz",
+                modalflex::hand::grip::axis_name(*d)
+            );
+        }
+    }
+}
+
 /// Runs `modalflex compare`.
 pub fn run(a: CompareArgs) -> Result<()> {
     let t0 = Instant::now();
@@ -89,6 +125,24 @@ pub fn run(a: CompareArgs) -> Result<()> {
         return Ok(());
     }
     let rig = Rig::parse(&a.rig).map_err(|e| anyhow::anyhow!("--rig: {e}"))?;
+    let direction = match (&a.direction, rig) {
+        (Some(d), Rig::Grip) => Some(Direction::parse(d)?),
+        (None, Rig::Grip) => Some(Direction::default()),
+        (Some(_), _) => bail!("--direction applies to --rig grip only"),
+        (None, _) => None,
+    };
+    if rig == Rig::Grip {
+        for (given, flag) in [
+            (a.fit, "--fit"),
+            (a.cutoffs.is_some(), "--cutoffs"),
+            (a.percentiles.is_some(), "--percentiles"),
+            (a.population.is_some(), "--population"),
+        ] {
+            if given {
+                bail!("{flag} is not available on the grip rig (the single-digit rigs have it)");
+            }
+        }
+    }
     let params = match &a.params {
         Some(f) => HandParams::from_file(f)?,
         None => HandParams::defaults(),
@@ -179,17 +233,22 @@ pub fn run(a: CompareArgs) -> Result<()> {
     ));
     let mut report = CompareReport::new(&params);
     report.rig = rig;
+    report.direction = direction;
     for variant in [Variant::Rigid, Variant::Flexible] {
         say(&format!(
-            "{} variant: building the {}-finger rig",
+            "{} variant: building the {} rig",
             variant.name(),
             rig.name()
         ));
-        let run = run_variant(&params, rig, variant, &cache, &say)?;
+        let run = match direction {
+            Some(d) => run_grip_variant(&params, variant, d, &cache, &say)?,
+            None => run_variant(&params, rig, variant, &cache, &say)?,
+        };
         say(&format!(
             "  {} bodies, {} DOFs, statics residual {:.1e} ({} iterations), resonance {} Hz",
             run.bodies, run.dofs, run.statics_residual, run.statics_iterations, run.resonance_hz
         ));
+        print_contacts(&run);
         report.add(run);
     }
     if let Some(m) = &measured {
