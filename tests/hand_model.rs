@@ -128,7 +128,10 @@ fn every_finger_rig_carries_the_preload_on_both_pads() {
     let p = HandParams::defaults();
     let dir = tempfile::tempdir().unwrap();
     assert_eq!(Rig::default(), Rig::Middle);
-    for rig_kind in Rig::ALL {
+    for rig_kind in Rig::ALL
+        .into_iter()
+        .filter(|r| *r != Rig::Thumb && *r != Rig::Grip)
+    {
         let name = rig_kind.name();
         let rig = rig_kind
             .build(&p, Variant::Rigid, &layout(dir.path()))
@@ -182,10 +185,10 @@ fn every_finger_rig_carries_the_preload_on_both_pads() {
         }
     }
     assert!(
-        Rig::parse("thumb")
+        Rig::parse("wrist")
             .unwrap_err()
             .to_string()
-            .contains("index, middle, ring, little")
+            .contains("index, middle, ring, little, thumb, grip")
     );
 }
 

@@ -258,12 +258,15 @@ fn compare_runs_the_named_finger_rig() {
         .lines()
         .filter_map(|l| l.split_whitespace().next())
         .collect();
-    assert_eq!(names, ["index", "middle", "ring", "little"]);
+    assert_eq!(
+        names,
+        ["index", "middle", "ring", "little", "thumb", "grip"]
+    );
     let dir = tempfile::tempdir().unwrap();
     let out_dir = dir.path().join("out");
-    let (ok, _, err) = run(&["compare", "--rig", "thumb", "-o", out_dir.to_str().unwrap()]);
+    let (ok, _, err) = run(&["compare", "--rig", "wrist", "-o", out_dir.to_str().unwrap()]);
     assert!(
-        !ok && err.contains("--rig") && err.contains("thumb"),
+        !ok && err.contains("--rig") && err.contains("wrist"),
         "{err}"
     );
     assert!(!out_dir.exists(), "nothing may be written for a bad rig");
