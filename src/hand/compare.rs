@@ -468,15 +468,9 @@ pub fn run_rig_at(
     )?;
     let impedance = r.response(ResponseKind::Impedance)?;
     timing.sweep = t.elapsed().as_secs_f64();
-    let mags = impedance.magnitude();
-    let imin = mags
-        .iter()
-        .enumerate()
-        .min_by(|a, b| a.1.total_cmp(b.1))
-        .map_or(0, |x| x.0);
     Ok(VariantRun {
         variant: model.variant,
-        resonance_hz: impedance.freqs_hz()[imin],
+        resonance_hz: resonance_hz(&impedance),
         impedance,
         bodies: sys.bodies.len() - 1,
         dofs: sys.n_dofs(),
@@ -488,6 +482,17 @@ pub fn run_rig_at(
         timing,
         grip: None,
     })
+}
+
+/// The resonance of an impedance: the frequency of its magnitude's minimum (Hz).
+pub fn resonance_hz(z: &FrequencyResponse) -> f64 {
+    let imin = z
+        .magnitude()
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))
+        .map_or(0, |x| x.0);
+    z.freqs_hz()[imin]
 }
 
 /// Where a comparison keeps its cache and meshes: `cache` (default `DIR/cache`).

@@ -936,19 +936,12 @@ pub fn run_grip_at(
             zm.iter().map(|m| m[d][d]).collect(),
         )
         .map_err(|e| HandError::Geometry(e.to_string()))?;
-        let mags = z.magnitude();
-        let imin = mags
-            .iter()
-            .enumerate()
-            .min_by(|a, b| a.1.total_cmp(b.1))
-            .map_or(0, |x| x.0);
-        resonance.push((d, freqs[imin]));
+        resonance.push((d, super::compare::resonance_hz(&z)));
         impedances.push((d, z));
     }
     timing.sweep = t.elapsed().as_secs_f64();
     let total = contacts_total + shear;
-    let (first_axis, impedance) = impedances[0].clone();
-    let _ = first_axis;
+    let impedance = impedances[0].1.clone();
     Ok(VariantRun {
         variant: model.variant,
         resonance_hz: resonance[0].1,

@@ -37,9 +37,11 @@ pub enum HandCommand {
         /// Model file to write (TOML).
         #[arg(short = 'o', long = "output")]
         output: PathBuf,
-        /// Export a single-finger impedance rig (hand paper, Fig. 5) instead of the whole hand:
-        /// `--rig` alone is the middle finger's, `--rig NAME` names one (index, middle, ring,
-        /// little).
+        /// Export an impedance rig instead of the whole hand: `--rig` alone is the middle
+        /// finger's (hand paper, Fig. 5), `--rig NAME` names one (index, middle, ring, little,
+        /// thumb, grip). The grip's activation is calibrated on its rigid variant (`compare`
+        /// calibrates the flexible one's own); its sweep drives the handle along x with the
+        /// handle free across it.
         #[arg(long, value_name = "NAME", num_args = 0..=1, default_missing_value = "middle")]
         rig: Option<String>,
         /// Reduce the flexible wobbling masses now (fills the cache that `run` reuses).
