@@ -207,3 +207,74 @@ fn grip_flags_are_checked_and_named() {
         assert!(out.lines().any(|l| l.starts_with(r)), "{r}: {out}");
     }
 }
+
+/// `--variants rigid` runs the rigid variant alone: the CSV keeps its five columns with the
+/// flexible cells empty, the summary holds the rigid variant only, and the grip's
+/// `--direction all` writes its three tables so; bad or repeated variants are named errors.
+#[test]
+fn variants_rigid_runs_alone_and_leaves_the_flexible_cells_empty() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = dir.path().join("out");
+    let o = o.to_str().unwrap();
+    let (ok, _, err) = run(&["compare", "--variants", "rigid", "-o", o]);
+    assert!(ok, "{err}");
+    let csv = std::fs::read_to_string(Path::new(o).join("impedance.csv")).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "freq_hz,rigid_mag,rigid_phase_deg,flexible_mag,flexible_phase_deg"
+    );
+    let rows: Vec<&str> = lines.collect();
+    assert!(rows.len() > 10);
+    for row in &rows {
+        let cells: Vec<&str> = row.split(',').collect();
+        assert_eq!(cells.len(), 5, "{row}");
+        assert!(cells[1].parse::<f64>().unwrap() > 0.0, "{row}");
+        assert!(cells[3].is_empty() && cells[4].is_empty(), "{row}");
+    }
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(Path::new(o).join("summary.json")).unwrap())
+            .unwrap();
+    assert!(s["resonance_hz"]["rigid"].as_f64().unwrap() > 10.0);
+    assert!(
+        s["resonance_hz"].get("flexible").is_none(),
+        "{}",
+        s["resonance_hz"]
+    );
+
+    let g = dir.path().join("grip");
+    let g = g.to_str().unwrap();
+    let (ok, _, err) = run(&[
+        "compare",
+        "--rig",
+        "grip",
+        "--direction",
+        "all",
+        "--variants",
+        "rigid",
+        "-o",
+        g,
+    ]);
+    assert!(ok, "{err}");
+    for d in ["x", "y", "z"] {
+        let t = std::fs::read_to_string(Path::new(g).join(format!("impedance_{d}.csv"))).unwrap();
+        let row = t.lines().nth(1).unwrap();
+        assert!(row.ends_with(",,"), "{d}: {row}");
+    }
+
+    for (args, msg) in [
+        (
+            vec!["--variants", "rigid,soft"],
+            "--variants: `soft` is not a variant",
+        ),
+        (
+            vec!["--variants", "rigid,rigid"],
+            "--variants: `rigid` given twice",
+        ),
+    ] {
+        let mut a = vec!["compare", "-o", o];
+        a.extend(args);
+        let (ok, _, err) = run(&a);
+        assert!(!ok && err.contains(msg), "{err}");
+    }
+}

@@ -1281,14 +1281,15 @@ impl CompareReport {
 
     /// One line: the resonances and the finger mass.
     pub fn headline(&self) -> String {
-        let res = |v| self.run(v).map_or(f64::NAN, |r| r.resonance_hz);
-        let mass = self.runs.first().map_or(f64::NAN, |r| r.finger_mass_kg);
-        format!(
-            "resonance (impedance minimum): rigid {} Hz, flexible {} Hz; finger mass {:.1} g",
-            res(Variant::Rigid),
-            res(Variant::Flexible),
-            1e3 * mass
-        )
+        let res: Vec<String> = self
+            .runs
+            .iter()
+            .map(|r| format!("{} {} Hz", r.variant.name(), r.resonance_hz))
+            .collect();
+        let mass = self.runs.first().map_or(String::new(), |r| {
+            format!("; finger mass {:.1} g", 1e3 * r.finger_mass_kg)
+        });
+        format!("resonance (impedance minimum): {}{mass}", res.join(", "))
     }
 
     /// The summary JSON.
@@ -1408,21 +1409,23 @@ impl CompareReport {
 }
 
 /// One CSV row per frequency, `PREFIXfreq_hz,rigid_mag,rigid_phase_deg,flexible_mag,flexible_phase_deg`
-/// (N·s/m and degrees), of the rigid and flexible impedances on the same frequencies.
+/// (N·s/m and degrees), of the rigid and flexible impedances on the same frequencies; a
+/// variant that was not run leaves its two cells empty.
 pub(crate) fn write_impedance_rows(
     w: &mut dyn std::io::Write,
     prefix: &str,
-    zr: &FrequencyResponse,
-    zf: &FrequencyResponse,
+    zr: Option<&FrequencyResponse>,
+    zf: Option<&FrequencyResponse>,
 ) -> std::io::Result<()> {
-    let (mr, pr, mf, pf) = (
-        zr.magnitude(),
-        zr.phase_deg(),
-        zf.magnitude(),
-        zf.phase_deg(),
-    );
-    for (i, f) in zr.freqs_hz().iter().enumerate() {
-        writeln!(w, "{prefix}{f},{},{},{},{}", mr[i], pr[i], mf[i], pf[i])?;
+    let cells = |z: Option<&FrequencyResponse>| z.map(|z| (z.magnitude(), z.phase_deg()));
+    let (r, f) = (cells(zr), cells(zf));
+    let freqs = zr.or(zf).map_or(&[][..], |z| z.freqs_hz());
+    let pair = |c: &Option<(Vec<f64>, Vec<f64>)>, i: usize| match c {
+        Some((m, p)) => format!("{},{}", m[i], p[i]),
+        None => ",".to_string(),
+    };
+    for (i, fr) in freqs.iter().enumerate() {
+        writeln!(w, "{prefix}{fr},{},{}", pair(&r, i), pair(&f, i))?;
     }
     Ok(())
 }
@@ -1430,32 +1433,51 @@ pub(crate) fn write_impedance_rows(
 /// Writes `impedance.csv`, `impedance.svg`, `impedance.png`, `summary.json` (last) and, when
 /// present, `fitted-<variant>.toml`, `truncation.csv`, `truncation.svg`, `truncation.png`
 /// (deviation against cutoff and reduced DOFs), `truncation-impedance.svg`,
-/// `truncation-impedance.png` (the impedance curves) into `dir` (atomically each). Returns the files written.
+/// `truncation-impedance.png` (the impedance curves) into `dir` (atomically each). A variant
+/// that was not run has empty cells in the CSV files and no curve. Returns the files written.
 pub fn write_report(dir: &Path, r: &CompareReport) -> Result<Vec<PathBuf>, HandError> {
     let mut files = Vec::new();
-    let (rigid, flex) = match (r.run(Variant::Rigid), r.run(Variant::Flexible)) {
-        (Some(a), Some(b)) => (a, b),
-        _ => return Err(HandError::Option("the report needs both variants".into())),
-    };
-    let (zr, zf) = (&rigid.impedance, &flex.impedance);
-    if zr.freqs_hz() != zf.freqs_hz() {
+    let (rigid, flex) = (r.run(Variant::Rigid), r.run(Variant::Flexible));
+    if rigid.is_none() && flex.is_none() {
+        return Err(HandError::Option("the report needs a variant".into()));
+    }
+    let (zr, zf) = (rigid.map(|v| &v.impedance), flex.map(|v| &v.impedance));
+    if let (Some(a), Some(b)) = (zr, zf)
+        && a.freqs_hz() != b.freqs_hz()
+    {
         return Err(HandError::Option(
             "the variants were swept on different frequencies".into(),
         ));
     }
     // The grip with `--direction all`: one CSV per handle direction, `impedance_x.csv` …
-    let per_direction: Vec<(usize, &FrequencyResponse, &FrequencyResponse)> =
-        match (&rigid.grip, &flex.grip, r.direction) {
-            (Some(gr), Some(gf), Some(super::grip::Direction::All)) => gr
-                .impedances
-                .iter()
-                .zip(&gf.impedances)
-                .map(|((d, a), (_, b))| (*d, a, b))
-                .collect(),
-            _ => Vec::new(),
-        };
-    let tables: Vec<(PathBuf, &FrequencyResponse, &FrequencyResponse)> = if per_direction.is_empty()
-    {
+    type PerDirection<'a> = (
+        usize,
+        Option<&'a FrequencyResponse>,
+        Option<&'a FrequencyResponse>,
+    );
+    fn grip_of(v: Option<&VariantRun>) -> Option<&super::grip::GripRun> {
+        v.and_then(|v| v.grip.as_ref())
+    }
+    fn find(g: Option<&super::grip::GripRun>, d: usize) -> Option<&FrequencyResponse> {
+        g.and_then(|g| g.impedances.iter().find(|(e, _)| *e == d).map(|(_, z)| z))
+    }
+    let per_direction: Vec<PerDirection<'_>> = match r.direction {
+        Some(super::grip::Direction::All) => {
+            let (gr, gf) = (grip_of(rigid), grip_of(flex));
+            let dirs: Vec<usize> = gr.or(gf).map_or(Vec::new(), |g| {
+                g.impedances.iter().map(|(d, _)| *d).collect()
+            });
+            dirs.iter()
+                .map(|&d| (d, find(gr, d), find(gf, d)))
+                .collect()
+        }
+        _ => Vec::new(),
+    };
+    let tables: Vec<(
+        PathBuf,
+        Option<&FrequencyResponse>,
+        Option<&FrequencyResponse>,
+    )> = if per_direction.is_empty() {
         vec![(dir.join("impedance.csv"), zr, zf)]
     } else {
         per_direction
@@ -1475,24 +1497,28 @@ pub fn write_report(dir: &Path, r: &CompareReport) -> Result<Vec<PathBuf>, HandE
                 w,
                 "freq_hz,rigid_mag,rigid_phase_deg,flexible_mag,flexible_phase_deg"
             )?;
-            write_impedance_rows(w, "", a, b)
+            write_impedance_rows(w, "", *a, *b)
         })?;
         files.push(csv.clone());
     }
-    let mut curves: Vec<(String, &FrequencyResponse)> = if per_direction.is_empty() {
-        vec![
-            (format!("rigid (resonance {} Hz)", rigid.resonance_hz), zr),
-            (format!("flexible (resonance {} Hz)", flex.resonance_hz), zf),
-        ]
+    let mut curves: Vec<(String, &FrequencyResponse)> = Vec::new();
+    if per_direction.is_empty() {
+        for v in [rigid, flex].into_iter().flatten() {
+            curves.push((
+                format!("{} (resonance {} Hz)", v.variant.name(), v.resonance_hz),
+                &v.impedance,
+            ));
+        }
     } else {
-        per_direction
-            .iter()
-            .flat_map(|(d, a, b)| {
-                let n = super::grip::axis_name(*d);
-                [(format!("rigid {n}"), *a), (format!("flexible {n}"), *b)]
-            })
-            .collect()
-    };
+        for (d, a, b) in &per_direction {
+            let n = super::grip::axis_name(*d);
+            for (name, z) in [("rigid", a), ("flexible", b)] {
+                if let Some(z) = z {
+                    curves.push((format!("{name} {n}"), *z));
+                }
+            }
+        }
+    }
     for fit in &r.fits {
         curves.push((format!("{} fitted", fit.variant.name()), &fit.impedance));
     }

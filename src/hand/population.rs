@@ -332,7 +332,12 @@ pub fn write_population(
         )?;
         for r in runs {
             let prefix = format!("{},", r.member.name);
-            write_impedance_rows(w, &prefix, &r.rigid.impedance, &r.flexible.impedance)?;
+            write_impedance_rows(
+                w,
+                &prefix,
+                Some(&r.rigid.impedance),
+                Some(&r.flexible.impedance),
+            )?;
         }
         Ok(())
     })?;

@@ -67,6 +67,15 @@ pub struct CompareArgs {
     /// Print the rigs, one line each, and exit.
     #[arg(long)]
     pub list_rigs: bool,
+    /// The variants to run side by side, comma-separated: `rigid`, `flexible` (default both;
+    /// the outputs then hold only those given).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_name = "rigid,flexible",
+        default_value = "rigid,flexible"
+    )]
+    pub variants: Vec<String>,
     /// With --rig grip: the handle direction of the impedance, `x` (the forearm axis, palm x:
     /// the default), `y` (the handle axis), `z` (the palm normal) or `all` (impedance_x.csv,
     /// impedance_y.csv, impedance_z.csv and the 3x3 impedance matrix in summary.json).
@@ -131,6 +140,24 @@ pub fn run(a: CompareArgs) -> Result<()> {
         (Some(_), _) => bail!("--direction applies to --rig grip only"),
         (None, _) => None,
     };
+    let mut variants = Vec::new();
+    for v in &a.variants {
+        let variant = match v.as_str() {
+            "rigid" => Variant::Rigid,
+            "flexible" => Variant::Flexible,
+            other => bail!("--variants: `{other}` is not a variant (rigid, flexible)"),
+        };
+        if variants.contains(&variant) {
+            bail!("--variants: `{v}` given twice");
+        }
+        variants.push(variant);
+    }
+    if variants.is_empty() {
+        bail!("--variants needs at least one of rigid, flexible");
+    }
+    if variants.len() < 2 && (a.percentiles.is_some() || a.population.is_some()) {
+        bail!("--percentiles and --population run both variants: drop --variants");
+    }
     if rig == Rig::Grip {
         for (given, flag) in [
             (a.fit, "--fit"),
@@ -197,7 +224,7 @@ pub fn run(a: CompareArgs) -> Result<()> {
             .fit_params
             .clone()
             .unwrap_or_else(|| modalflex::hand::compare::default_fit_params(rig));
-        for variant in [Variant::Rigid, Variant::Flexible] {
+        for &variant in &variants {
             modalflex::hand::compare::check_fit_params(&params, rig, variant, &items)?;
         }
     }
@@ -234,14 +261,21 @@ pub fn run(a: CompareArgs) -> Result<()> {
     let mut report = CompareReport::new(&params);
     report.rig = rig;
     report.direction = direction;
-    for variant in [Variant::Rigid, Variant::Flexible] {
+    for &variant in &variants {
         say(&format!(
             "{} variant: building the {} rig",
             variant.name(),
             rig.name()
         ));
         let run = match direction {
-            Some(d) => run_grip_variant(&params, variant, d, &cache, &say)?,
+            Some(d) => run_grip_variant(&params, variant, d, &cache, &say).with_context(|| {
+                if variant == Variant::Flexible {
+                    // A known limit of the whole flexible hand in the grip (see the README).
+                    "the flexible grip rig did not settle; `--variants rigid` runs the rigid grip alone".to_string()
+                } else {
+                    "the rigid grip rig did not settle".to_string()
+                }
+            })?,
             None => run_variant(&params, rig, variant, &cache, &say)?,
         };
         say(&format!(
@@ -256,7 +290,7 @@ pub fn run(a: CompareArgs) -> Result<()> {
     }
     if a.fit {
         let m = measured.as_ref().expect("checked above");
-        for variant in [Variant::Rigid, Variant::Flexible] {
+        for &variant in &variants {
             say(&format!("fitting the {} variant", variant.name()));
             let fit = fit_variant(
                 &params,
