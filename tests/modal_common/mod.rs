@@ -44,10 +44,8 @@ pub fn dense_modes(
     (lambda, phi)
 }
 
-/// Asserts XᵀMX = I to `tol` (absolute, entry by entry): mode shapes are M-orthonormal.
-/// max |XᵀMX − I| over all entries (the loss of M-orthonormality of the columns of X).
-#[allow(dead_code)]
-pub fn m_orthonormality_loss(m: SparseColMatRef<'_, usize, f64>, x: &Mat<f64>) -> f64 {
+/// XᵀMX, the Gram matrix of the columns of X in the M-inner product.
+fn m_gram(m: SparseColMatRef<'_, usize, f64>, x: &Mat<f64>) -> Mat<f64> {
     let mut mx = Mat::<f64>::zeros(x.nrows(), x.ncols());
     faer::sparse::linalg::matmul::sparse_dense_matmul(
         mx.as_mut(),
@@ -57,7 +55,12 @@ pub fn m_orthonormality_loss(m: SparseColMatRef<'_, usize, f64>, x: &Mat<f64>) -
         1.0,
         faer::Par::rayon(0),
     );
-    let g = x.transpose() * &mx;
+    x.transpose() * &mx
+}
+
+/// max |XᵀMX − I| over all entries (the loss of M-orthonormality of the columns of X).
+pub fn m_orthonormality_loss(m: SparseColMatRef<'_, usize, f64>, x: &Mat<f64>) -> f64 {
+    let g = m_gram(m, x);
     let mut loss = 0.0f64;
     for j in 0..g.ncols() {
         for i in 0..g.nrows() {
@@ -68,17 +71,9 @@ pub fn m_orthonormality_loss(m: SparseColMatRef<'_, usize, f64>, x: &Mat<f64>) -
     loss
 }
 
+/// Asserts XᵀMX = I to `tol` (absolute, entry by entry): mode shapes are M-orthonormal.
 pub fn assert_m_orthonormal(m: SparseColMatRef<'_, usize, f64>, x: &Mat<f64>, tol: f64) {
-    let mut mx = Mat::<f64>::zeros(x.nrows(), x.ncols());
-    faer::sparse::linalg::matmul::sparse_dense_matmul(
-        mx.as_mut(),
-        faer::Accum::Replace,
-        m,
-        x.as_ref(),
-        1.0,
-        faer::Par::Seq,
-    );
-    let g = x.transpose() * &mx;
+    let g = m_gram(m, x);
     for i in 0..g.nrows() {
         for j in 0..g.ncols() {
             let want = if i == j { 1.0 } else { 0.0 };
