@@ -101,7 +101,8 @@ def compare(params: Union[None, PathLike, Mapping[str, float]] = None,
       least two), each compared with the highest, at the ``residual_vectors`` orders
       (default the parameters' ``reduction.residual_vectors``); ``target_error`` (relative)
       adds the cheapest (cutoff, order) meeting it as ``summary["recommended"]``.
-    - ``rig``: ``index``, ``middle``, ``ring`` or ``little``; ``variants``: which to run.
+    - ``rig``: ``index``, ``middle``, ``ring``, ``little`` or ``thumb`` (the grip rig is the
+      CLI's only: ``modalflex compare --rig grip``); ``variants``: which to run.
     - ``cache``: folder of reduced wobbling masses reused when their provenance matches
       (default: a temporary folder, removed afterwards — pass one to reuse reductions).
     - ``progress``: called with one message string per stage.

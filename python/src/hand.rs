@@ -68,6 +68,13 @@ pub fn hand_compare<'py>(
     let t0 = Instant::now();
     let p = read_params(params.as_ref(), &overrides)?;
     let rig = Rig::parse(&rig).map_err(|e| input(format!("rig: {e}")))?;
+    if rig == Rig::Grip {
+        // The grip's handle directions, 3×3 impedance and grip calibration are the CLI's
+        // (`modalflex compare --rig grip`) only so far.
+        return Err(input(
+            "rig: the grip rig is not available from Python yet; run `modalflex compare --rig grip`",
+        ));
+    }
     let variants = variants
         .iter()
         .map(|v| match v.as_str() {

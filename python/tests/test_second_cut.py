@@ -275,7 +275,9 @@ def test_hand_compare_equals_the_cli(coarse, tmp_path):
     with pytest.raises(mf.InputError, match="cutoffs"):
         mf.hand.compare(cutoffs=[600.0])
     with pytest.raises(mf.InputError, match="rig"):
-        mf.hand.compare(path, rig="thumb", variants=("rigid",))
+        mf.hand.compare(path, rig="wrist", variants=("rigid",))
+    with pytest.raises(mf.InputError, match="grip"):
+        mf.hand.compare(path, rig="grip", variants=("rigid",))
     with pytest.raises(mf.InputError, match="no_such"):
         mf.hand.compare({"no_such.key": 1.0})
 
