@@ -16,7 +16,7 @@ use faer::{Mat, c64};
 use modalflex::fe::Material;
 use modalflex::mbs::bodies::{Body, BodyKind};
 use modalflex::mbs::forces::{Bushing, ForceElement, LoadFrame, PointLoad, Signal};
-use modalflex::mbs::frf::{FrfOptions, Probe, frf, frf_dense, frf_hybrid};
+use modalflex::mbs::frf::{FrfOptions, Probe, frf, frf_dense, frf_hybrid, frf_matrix};
 use modalflex::mbs::integrate::{IntegratorOptions, OutputKind, TransientOutput, integrate};
 use modalflex::mbs::joints::Joint;
 use modalflex::mbs::linearise::linearise;
@@ -384,4 +384,56 @@ fn flexible_time_domain_matches_frequency_domain() {
         tr.steps, tr.wall_s
     );
     assert!(worst < 0.02, "{worst}");
+}
+
+/// The receptance matrix between several probes (one LU per frequency for all pairs) equals
+/// the dense full-model solve of each (input, output) pair on the clamped flexible tube.
+#[test]
+fn receptance_matrix_equals_the_dense_solve_of_each_pair() {
+    let (_, rb) = reduce(Damping::ConstantRatio { ratio: 0.05 });
+    let sys = system(&rb, None);
+    let eq = solve_statics(&sys, &StaticOptions::default()).unwrap();
+    let lin = linearise(&sys, &eq).unwrap();
+    let marker = sys.marker("tube.dummy").unwrap();
+    let probes: Vec<Probe> = [Vector3::x(), Vector3::y(), Vector3::z()]
+        .into_iter()
+        .map(|direction| Probe {
+            marker,
+            direction,
+            rotational: false,
+        })
+        .collect();
+    let f = freqs();
+    let h = frf_matrix(&sys, &lin, &probes, &f).unwrap();
+    assert_eq!(h.len(), f.len());
+    let (mut worst, mut same) = (0.0f64, 0.0f64);
+    for i in 0..3 {
+        for j in 0..3 {
+            let opts = FrfOptions {
+                input: probes[j].clone(),
+                output: probes[i].clone(),
+                freqs_hz: f.clone(),
+            };
+            let dense = frf_dense(&sys, &lin, &opts).unwrap();
+            let single = frf(&sys, &lin, &opts).unwrap();
+            for (k, d) in dense.receptance.iter().enumerate() {
+                // Normwise per frequency: the cross terms of the axisymmetric tube are near
+                // zero, so each entry is measured against the matrix's largest.
+                let scale = (0..3)
+                    .flat_map(|a| (0..3).map(move |b| (a, b)))
+                    .map(|(a, b)| h[k][(a, b)].norm())
+                    .fold(0.0f64, f64::max);
+                let e = (h[k][(i, j)] - d).norm() / scale;
+                worst = worst.max(e);
+                same = same.max((h[k][(i, j)] - single.receptance[k]).norm() / scale);
+            }
+        }
+    }
+    // The condensed path's own accuracy off the x driving point (5.8e-9 measured, the
+    // single-pair `frf` the same), not the matrix form's: that equals `frf` to rounding.
+    assert!(worst < 1e-8, "receptance matrix vs dense pairs: {worst:e}");
+    assert!(
+        same < 1e-13,
+        "receptance matrix vs single-pair frf: {same:e}"
+    );
 }

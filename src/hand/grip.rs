@@ -51,7 +51,7 @@ use super::geometry::{HandGeometry, HandSegment, hand_geometry_posed};
 use super::params::{FINGER_SEGMENTS, FINGERS, HandParams, THUMB_SEGMENTS};
 use crate::biodyn::{FrequencyResponse, ResponseKind, c64};
 use crate::mbs::System;
-use crate::mbs::frf::{FrfOptions, Probe, frf};
+use crate::mbs::frf::{Probe, frf_matrix};
 use crate::mbs::joints::Axis;
 use crate::mbs::linearise::linearise;
 use crate::mbs::model::{ForceSpec, JointSpec, JointSpringSpec, OneOrSix, SignalSpec, StaticsSpec};
@@ -901,22 +901,12 @@ pub fn run_grip_at(
         direction: Vector3::ith(i, 1.0),
         rotational: false,
     };
-    // The 3×3 receptance, one sweep per (input, output) pair.
-    let mut h = vec![[[c64::new(0.0, 0.0); 3]; 3]; freqs.len()];
-    for (j, i) in (0..3).flat_map(|j| (0..3).map(move |i| (j, i))) {
-        let r = frf(
-            &sys,
-            &lin,
-            &FrfOptions {
-                input: probe(j),
-                output: probe(i),
-                freqs_hz: freqs.to_vec(),
-            },
-        )?;
-        for (k, v) in r.receptance.iter().enumerate() {
-            h[k][i][j] = *v;
-        }
-    }
+    // The 3×3 receptance: one dynamic stiffness and one LU per frequency for all nine pairs.
+    let hm = frf_matrix(&sys, &lin, &[probe(0), probe(1), probe(2)], freqs)?;
+    let h: Vec<[[c64; 3]; 3]> = hm
+        .iter()
+        .map(|m| std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)])))
+        .collect();
     let mut zm = Vec::with_capacity(freqs.len());
     for (k, f) in freqs.iter().enumerate() {
         let jw = c64::new(0.0, 2.0 * std::f64::consts::PI * f);

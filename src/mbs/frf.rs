@@ -243,6 +243,49 @@ impl BodyCond<'_> {
 /// solved in the hybrid form of `solve.rs` instead, which needs no inverse of H.
 pub fn frf(sys: &System, lin: &LinearModel, opts: &FrfOptions) -> Result<FrfResult> {
     let (by, cy, bxi) = projected_probes(sys, lin, opts)?;
+    let h = condensed(lin, &[(by, bxi)], &[cy], &opts.freqs_hz)?;
+    Ok(FrfResult {
+        freqs_hz: opts.freqs_hz.clone(),
+        receptance: h.iter().map(|m| m[(0, 0)]).collect(),
+    })
+}
+
+/// The receptance matrix between `probes` (each both an input and an output): per
+/// frequency H (n × n, m/N or rad/N·m), H[(i, j)] the response along probe i to a unit load
+/// along probe j — [`frf`] for every pair, with one dynamic stiffness and one LU per
+/// frequency for all of them.
+pub fn frf_matrix(
+    sys: &System,
+    lin: &LinearModel,
+    probes: &[Probe],
+    freqs_hz: &[f64],
+) -> Result<Vec<Mat<c64>>> {
+    let mut inputs = Vec::with_capacity(probes.len());
+    let mut outputs = Vec::with_capacity(probes.len());
+    for p in probes {
+        let (by, cy, bxi) = projected_probes(
+            sys,
+            lin,
+            &FrfOptions {
+                input: p.clone(),
+                output: p.clone(),
+                freqs_hz: freqs_hz.to_vec(),
+            },
+        )?;
+        inputs.push((by, bxi));
+        outputs.push(cy);
+    }
+    condensed(lin, &inputs, &outputs, freqs_hz)
+}
+
+/// The condensed solve of [`frf`] for several inputs ((b_y, b_ξ) each) and outputs (c_y
+/// each): per frequency the n_out × n_in receptances.
+fn condensed(
+    lin: &LinearModel,
+    inputs: &[(Vec<f64>, Vec<f64>)],
+    outputs: &[Vec<f64>],
+    freqs_hz: &[f64],
+) -> Result<Vec<Mat<c64>>> {
     let ny = lin.null.ncols();
     let mut bodies = Vec::new();
     let mut r0 = 0;
@@ -277,8 +320,8 @@ pub fn frf(sys: &System, lin: &LinearModel, opts: &FrfOptions) -> Result<FrfResu
     }
     // Chunks of frequencies in parallel; inside a chunk one GEMM per body gives all
     // receptances, then each frequency is one small LU (faer sequential inside rayon).
-    let chunks: Vec<&[f64]> = opts.freqs_hz.chunks(24).collect();
-    let per_chunk: Vec<Result<Vec<c64>>> = chunks
+    let chunks: Vec<&[f64]> = freqs_hz.chunks(24).collect();
+    let per_chunk: Vec<Result<Vec<Mat<c64>>>> = chunks
         .par_iter()
         .map(|chunk| {
             let omegas: Vec<f64> = chunk.iter().map(|f| 2.0 * PI * f).collect();
@@ -287,23 +330,20 @@ pub fn frf(sys: &System, lin: &LinearModel, opts: &FrfOptions) -> Result<FrfResu
                 .iter()
                 .enumerate()
                 .map(|(ci, &fhz)| {
-                    one_frequency(lin, &bodies, &hps, ci, chunk.len(), fhz, &by, &cy, &bxi)
+                    one_frequency(lin, &bodies, &hps, ci, chunk.len(), fhz, inputs, outputs)
                 })
-                .collect::<Result<Vec<c64>>>()
+                .collect::<Result<Vec<Mat<c64>>>>()
         })
         .collect();
-    let mut receptance = Vec::with_capacity(opts.freqs_hz.len());
+    let mut h = Vec::with_capacity(freqs_hz.len());
     for r in per_chunk {
-        receptance.extend(r?);
+        h.extend(r?);
     }
-    Ok(FrfResult {
-        freqs_hz: opts.freqs_hz.clone(),
-        receptance,
-    })
+    Ok(h)
 }
 
-/// One frequency of [`frf`]: the small system with each body's D_bb = H⁻¹, or the hybrid form
-/// where H is singular.
+/// One frequency of [`condensed`]: the small system with each body's D_bb = H⁻¹ (one LU for
+/// every input), or the hybrid form where H is singular. Returns the n_out × n_in receptances.
 #[allow(clippy::too_many_arguments)]
 fn one_frequency(
     lin: &LinearModel,
@@ -312,12 +352,11 @@ fn one_frequency(
     ci: usize,
     nf: usize,
     fhz: f64,
-    by: &[f64],
-    cy: &[f64],
-    bxi: &[f64],
-) -> Result<c64> {
+    inputs: &[(Vec<f64>, Vec<f64>)],
+    outputs: &[Vec<f64>],
+) -> Result<Mat<c64>> {
     let ny = lin.null.ncols();
-    let xi_loaded = bxi.iter().any(|v| *v != 0.0);
+    let n_in = inputs.len();
     let w = 2.0 * PI * fhz;
     let singular = || {
         MbsError::Numerical(format!(
@@ -330,7 +369,7 @@ fn one_frequency(
             w * lin.c_red[(i, j)],
         )
     });
-    let mut rhs = Mat::from_fn(ny, 1, |i, _| c64::new(by[i], 0.0));
+    let mut rhs = Mat::from_fn(ny, n_in, |i, c| c64::new(inputs[c].0[i], 0.0));
     let mut hybrid = false;
     for (bc, hp) in bodies.iter().zip(hps) {
         let d = modal_diagonal(bc.lambda, bc.zeta, bc.loss, w);
@@ -343,26 +382,33 @@ fn one_frequency(
         let mut dbb = Mat::<c64>::identity(nw, nw);
         lu.solve_in_place(dbb.as_mut());
         // Load on the body's modal coordinates: F = D_bb Φ D⁻¹ b_ξ enters y as Bᵀ F.
-        let extra: Option<Vec<c64>> = xi_loaded.then(|| {
-            let g: Vec<c64> = (0..nw)
-                .map(|i| {
-                    (0..bc.phi.ncols())
-                        .map(|k| c64::new(bc.phi[(i, k)] * bxi[bc.xi_off + k], 0.0) / d[k])
-                        .sum()
+        let extra: Vec<Option<Vec<c64>>> = inputs
+            .iter()
+            .map(|(_, bxi)| {
+                bxi.iter().any(|v| *v != 0.0).then(|| {
+                    let g: Vec<c64> = (0..nw)
+                        .map(|i| {
+                            (0..bc.phi.ncols())
+                                .map(|k| c64::new(bc.phi[(i, k)] * bxi[bc.xi_off + k], 0.0) / d[k])
+                                .sum()
+                        })
+                        .collect();
+                    (0..nw)
+                        .map(|i| (0..nw).map(|j| dbb[(i, j)] * g[j]).sum())
+                        .collect()
                 })
-                .collect();
-            (0..nw)
-                .map(|i| (0..nw).map(|j| dbb[(i, j)] * g[j]).sum())
-                .collect()
-        });
+            })
+            .collect();
         match &bc.rows {
             Some(rows) => {
                 for i in 0..nw {
                     for j in 0..nw {
                         s[(rows[i], rows[j])] += dbb[(i, j)];
                     }
-                    if let Some(e) = &extra {
-                        rhs[(rows[i], 0)] += e[i];
+                    for (c, e) in extra.iter().enumerate() {
+                        if let Some(e) = e {
+                            rhs[(rows[i], c)] += e[i];
+                        }
                     }
                 }
             }
@@ -370,23 +416,34 @@ fn one_frequency(
                 let bcx = Mat::from_fn(nw, ny, |i, j| c64::new(bc.b[(i, j)], 0.0));
                 let t = &dbb * &bcx;
                 s += bcx.transpose() * &t;
-                if let Some(e) = &extra {
-                    for j in 0..ny {
-                        rhs[(j, 0)] += (0..nw).map(|i| e[i] * bc.b[(i, j)]).sum::<c64>();
+                for (c, e) in extra.iter().enumerate() {
+                    if let Some(e) = e {
+                        for j in 0..ny {
+                            rhs[(j, c)] += (0..nw).map(|i| e[i] * bc.b[(i, j)]).sum::<c64>();
+                        }
                     }
                 }
             }
         }
     }
-    let y: Vec<c64> = if hybrid {
+    let y: Mat<c64> = if hybrid {
         let couples: Vec<&Mat<f64>> = bodies.iter().map(|bc| &bc.b).collect();
-        hybrid_at(lin, &couples, w, by, bxi).ok_or_else(singular)?
+        let mut y = Mat::<c64>::zeros(ny, n_in);
+        for (c, (by, bxi)) in inputs.iter().enumerate() {
+            let yc = hybrid_at(lin, &couples, w, by, bxi).ok_or_else(singular)?;
+            for (i, v) in yc.into_iter().enumerate() {
+                y[(i, c)] = v;
+            }
+        }
+        y
     } else {
         let lu = super::dense::lu(s).ok_or_else(singular)?;
         lu.solve_in_place(rhs.as_mut());
-        (0..ny).map(|i| rhs[(i, 0)]).collect()
+        rhs
     };
-    Ok(y.iter().zip(cy).map(|(a, b)| a * *b).sum())
+    Ok(Mat::from_fn(outputs.len(), n_in, |o, c| {
+        (0..ny).map(|i| y[(i, c)] * outputs[o][i]).sum()
+    }))
 }
 
 /// The hybrid condensed solve for every frequency (no inverse of the interface receptance);
